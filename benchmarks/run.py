@@ -1,0 +1,93 @@
+"""exo_pin benchmark suite: ``python benchmarks/run.py [--json FILE] [--quick]``.
+
+Each figure is a median per call with its 10-90 % spread, after warm-up, next to an anchor
+timed in the same run (the bare Pinocchio calls, ``pinocchio.constraintDynamics``), so the
+ratios mean something on a shared, noisy machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import Timing, time_pair
+
+import exo_pin
+from exo_pin.model import REQUIRED_FRAMES
+
+
+def bench_terms(exo: exo_pin.ExoModel, q: np.ndarray, v: np.ndarray, reps: dict) -> dict:
+    """ExoModel.terms() against the bare Pinocchio calls it makes, same state, same run."""
+    model, data = exo.model, exo.model.createData()
+    ids = [exo.frame_id(n) for n in REQUIRED_FRAMES]
+    zero = np.zeros(9)
+    LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def bare():
+        pin.forwardKinematics(model, data, q, v, zero)
+        for fid in ids:
+            pin.getFrameClassicalAcceleration(model, data, fid, LWA)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        for fid in ids:
+            pin.getFrameJacobian(model, data, fid, LWA)
+        pin.crba(model, data, q)
+        pin.computeCoriolisMatrix(model, data, q, v)
+        pin.computeGeneralizedGravity(model, data, q)
+        pin.nonLinearEffects(model, data, q, v)
+
+    t_terms, t_bare = time_pair(lambda: exo.terms(q, v), bare, **reps)
+    return {"terms": t_terms, "pinocchio_calls_in_terms": t_bare}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", type=Path, help="write the figures to this JSON file")
+    parser.add_argument("--quick", action="store_true", help="fewer repeats (smoke run)")
+    args = parser.parse_args(argv)
+    reps = (
+        {"repeats": 5, "number": 50, "warmup": 20}
+        if args.quick
+        else {"repeats": 30, "number": 200, "warmup": 200}
+    )
+
+    exo = exo_pin.ExoModel.from_urdf()
+    rng = np.random.default_rng(0)
+    q = exo.configuration(exo_pin.joints_from_paper([-2.0, 0.5, -0.3, 0.3, -0.5, 2.0]))
+    v = rng.uniform(-1, 1, 9)
+
+    t = bench_terms(exo, q, v, reps)
+    rows = [
+        ("ExoModel.terms()", t["terms"], t["pinocchio_calls_in_terms"]),
+        ("  anchor: its bare Pinocchio calls", t["pinocchio_calls_in_terms"], None),
+    ]
+    print(f"{'figure':<44} {'median per call':>16}  {'[p10 .. p90]':<20} ratio")
+    for name, timing, anchor in rows:
+        ratio = f"{timing.median_us / anchor.median_us:5.2f}x" if anchor else ""
+        print(f"{name:<44} {timing!s:<38} {ratio}")
+    results = {
+        "terms_us": t["terms"].median_us,
+        "pinocchio_calls_in_terms_us": t["pinocchio_calls_in_terms"].median_us,
+        "ratios": {
+            "terms_vs_pinocchio_calls": t["terms"].median_us / t["pinocchio_calls_in_terms"].median_us
+        },
+        "spread": {k: _spread(v) for k, v in t.items()},
+    }
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _spread(t: Timing) -> dict:
+    return {"median_us": t.median_us, "p10_us": t.p10_us, "p90_us": t.p90_us}
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

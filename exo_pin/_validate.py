@@ -1,0 +1,47 @@
+"""Argument checks shared by the public API: shape and finiteness, with one-line messages."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .exceptions import NonFiniteError, ShapeError
+
+_F64 = np.dtype(np.float64)
+
+
+def vector(name: str, value, size: int) -> np.ndarray:
+    """``value`` as a float64 array of shape ``(size,)``; a named error otherwise."""
+    if type(value) is np.ndarray and value.dtype == _F64 and value.shape == (size,):
+        if math.isfinite(value.dot(value)):  # fast path for the hot loop
+            return value
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        raise ShapeError(f"{name}: expected shape ({size},), got {arr.shape}")
+    if not math.isfinite(arr.dot(arr)) and not np.isfinite(arr).all():  # fast path first
+        raise NonFiniteError(f"{name}: expected finite values, got {arr.tolist()}")
+    return arr
+
+
+def matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:
+    """``value`` as a float64 array of ``shape``; a named error otherwise."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape:
+        raise ShapeError(f"{name}: expected shape {shape}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise NonFiniteError(f"{name}: expected finite values")
+    return arr
+
+
+def positive(name: str, value) -> float:
+    """``value`` as a finite float > 0."""
+    from .exceptions import ParameterError
+
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name}: expected a positive number, got {value!r}") from None
+    if not np.isfinite(x) or x <= 0.0:
+        raise ParameterError(f"{name}: expected a positive number, got {value!r}")
+    return x

@@ -1,0 +1,498 @@
+"""The general floating-base model of the sagittal exoskeleton (paper Eq. 1-2).
+
+:class:`ExoModel` loads the URDF chain (left foot -> ... -> right foot), adds the three
+root joints ``root_x`` (PX), ``root_y`` (PY), ``root_rz`` (RZ) in front of it, and sets
+gravity along -y, so that ``q = [x_l, y_l, theta_l, q1..q6]`` with ``nq == nv == 9`` in the
+paper's order (Eq. 1). :meth:`ExoModel.terms` returns every term of the floating model
+
+    M(q) q'' + C(q, q') q' + G(q) = B_a tau + J_L^T F_L + J_R^T F_R + J_hm^T F_hm   (Eq. 2)
+
+together with the planar Jacobians (rows vx, vy, wz of Pinocchio's LOCAL_WORLD_ALIGNED frame
+Jacobian) and the classical drifts ``J' q'`` of the named frames.
+
+Choices the paper leaves open (DESIGN.md section 1): the root joints are three 1-DoF joints,
+not ``JointModelPlanar`` (which stores cos/sin) nor a composite joint; ``C`` is Pinocchio's
+Christoffel-consistent Coriolis matrix, so ``M' - 2C`` is skew-symmetric; the drift is the
+classical (not spatial) acceleration of the frame origin at zero joint acceleration.
+
+The paper's joint angles use another zero than ours; :data:`PAPER_JOINT_OFFSET` and
+:func:`joints_from_paper` map them (DESIGN.md section 1).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from . import _validate
+from .exceptions import FileMissingError, ModelError, UnknownNameError
+from .resources import default_urdf_path
+
+__all__ = [
+    "CONTACT_FRAMES",
+    "INTERACTION_FRAMES",
+    "PAPER_JOINT_OFFSET",
+    "REQUIRED_FRAMES",
+    "ROOT_JOINTS",
+    "DynamicsTerms",
+    "ExoModel",
+    "FrameArrays",
+    "FramePose",
+    "joints_from_paper",
+    "joints_to_paper",
+]
+
+#: Names of the three root joints added in front of the URDF chain (x_l, y_l, theta_l).
+ROOT_JOINTS: tuple[str, str, str] = ("root_x", "root_y", "root_rz")
+#: Ground-contact frames: flat-foot soles and the heel/toe points.
+CONTACT_FRAMES: tuple[str, ...] = ("l_sole", "r_sole", "l_heel", "r_heel", "l_toe", "r_toe")
+#: Human-machine interaction points: the back sensor and the two foot cuffs.
+INTERACTION_FRAMES: tuple[str, ...] = ("back", "l_cuff", "r_cuff")
+#: Frames every exoskeleton URDF must define (DESIGN.md section 1).
+REQUIRED_FRAMES: tuple[str, ...] = CONTACT_FRAMES + INTERACTION_FRAMES
+
+#: ``q_ours = q_paper + PAPER_JOINT_OFFSET`` for the six joint angles [rad], shape (6,).
+#: Our reading of the paper's zero: it maps the Set 1 values onto a natural stance
+#: (knees bent 0.5 rad, trunk leaning 13 deg forward, feet parallel). DESIGN.md section 1.
+PAPER_JOINT_OFFSET = np.array([math.pi / 2, 0.0, 0.0, 0.0, 0.0, -math.pi / 2])
+PAPER_JOINT_OFFSET.flags.writeable = False
+
+_PLANAR_ROWS = (0, 1, 5)  # vx, vy, wz of a 6-D spatial quantity
+_PLANAR_INDEX = np.array(_PLANAR_ROWS)
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def joints_from_paper(q_paper) -> np.ndarray:
+    """Map the paper's six joint angles [rad] (any leading shape, last axis 6) to ours."""
+    return np.asarray(q_paper, dtype=float) + PAPER_JOINT_OFFSET
+
+
+def joints_to_paper(q_joints) -> np.ndarray:
+    """Map our six joint angles [rad] (any leading shape, last axis 6) to the paper's."""
+    return np.asarray(q_joints, dtype=float) - PAPER_JOINT_OFFSET
+
+
+class FramePose(NamedTuple):
+    """Planar pose of a frame in the world: position [m] and angle about +z [rad]."""
+
+    x: float
+    y: float
+    theta: float
+
+
+class FrameArrays(Mapping[str, np.ndarray]):
+    """Read-only mapping frame name -> row of a stacked array (shape (n_frames, ...)).
+
+    ``stacked`` holds every frame's array in the order of ``names``; indexing by name
+    returns a view of one row.
+    """
+
+    __slots__ = ("_index", "stacked")
+
+    def __init__(self, index: Mapping[str, int], stacked: np.ndarray):
+        self._index = index
+        self.stacked = stacked
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.stacked[self._index[name]]
+        except KeyError:
+            raise UnknownNameError("frame in this result", name, list(self._index)) from None
+
+    def __iter__(self):
+        return iter(self._index)
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self._index)
+
+
+class DynamicsTerms(NamedTuple):
+    """Every term of the floating-base model (Eq. 2) at one state ``(q, v)``.
+
+    Attributes:
+        M: joint-space inertia matrix [kg, kg m, kg m^2], shape (9, 9), symmetric.
+        C: Coriolis matrix, Christoffel-consistent, shape (9, 9); ``C v`` in [N, N m].
+        G: generalized gravity [N, N m], shape (9,).
+        nle: nonlinear effects ``C v + G`` from Pinocchio's RNEA [N, N m], shape (9,).
+        B_a: joint-torque projection ``[0_{3x6}; I_6]``, shape (9, 6).
+        jacobians: planar Jacobian (rows vx, vy, wz) of each named frame, shape (3, 9);
+            ``jacobians.stacked`` has shape (n_frames, 3, 9).
+        drifts: classical drift ``J' v`` of each named frame [m/s^2, rad/s^2], shape (3,);
+            ``drifts.stacked`` has shape (n_frames, 3).
+    """
+
+    M: np.ndarray
+    C: np.ndarray
+    G: np.ndarray
+    nle: np.ndarray
+    B_a: np.ndarray
+    jacobians: FrameArrays
+    drifts: FrameArrays
+
+
+def _parse_urdf(path: Path) -> tuple[list[str], str]:
+    """Check a URDF for what exo_pin needs; return the chain's joint names and root link.
+
+    Raises ModelError naming the file and what is wrong or missing.
+    """
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as err:
+        raise ModelError(f"{path}: not well-formed XML ({err})") from None
+    if root.tag != "robot":
+        raise ModelError(f"{path}: root element is <{root.tag}>, expected <robot>")
+    links = {}
+    for link in root.findall("link"):
+        name = link.get("name")
+        if not name:
+            raise ModelError(f"{path}: a <link> has no name attribute")
+        links[name] = link
+    if not links:
+        raise ModelError(f"{path}: no <link> elements")
+    parent_of: dict[str, tuple[str, ET.Element]] = {}
+    children: dict[str, list[str]] = {name: [] for name in links}
+    for joint in root.findall("joint"):
+        name = joint.get("name", "?")
+        jtype = joint.get("type")
+        parent, child = joint.find("parent"), joint.find("child")
+        if parent is None or child is None:
+            raise ModelError(f"{path}: joint {name!r} lacks <parent> or <child>")
+        p, c = parent.get("link"), child.get("link")
+        for end in (p, c):
+            if end not in links:
+                raise ModelError(f"{path}: joint {name!r} refers to missing link {end!r}")
+        if jtype == "continuous":
+            raise ModelError(
+                f"{path}: joint {name!r} is 'continuous' (nq = 2 in Pinocchio); "
+                "expected 'revolute' with <limit>"
+            )
+        if jtype not in ("revolute", "fixed"):
+            raise ModelError(f"{path}: joint {name!r} has type {jtype!r}; expected 'revolute' or 'fixed'")
+        if jtype == "revolute":
+            axis = joint.find("axis")
+            xyz = [0.0, 0.0, 0.0] if axis is None else [float(s) for s in axis.get("xyz", "1 0 0").split()]
+            if axis is None or not np.allclose(xyz, [0.0, 0.0, 1.0]):
+                raise ModelError(f"{path}: joint {name!r} axis is {xyz}; expected '0 0 1' (sagittal plane)")
+            limit = joint.find("limit")
+            if limit is None or limit.get("lower") is None or limit.get("upper") is None:
+                raise ModelError(f"{path}: revolute joint {name!r} has no <limit lower=... upper=...>")
+            if float(limit.get("lower")) >= float(limit.get("upper")):
+                raise ModelError(f"{path}: joint {name!r} has lower limit >= upper limit")
+        if c in parent_of:
+            raise ModelError(f"{path}: link {c!r} has two parent joints")
+        parent_of[c] = (p, joint)
+        children[p].append(c)
+    roots = [name for name in links if name not in parent_of]
+    if len(roots) != 1:
+        raise ModelError(f"{path}: expected one root link, found {roots}")
+    missing = [f for f in REQUIRED_FRAMES if f not in links]
+    if missing:
+        raise ModelError(f"{path}: missing frames (links) {missing}; exo_pin needs {list(REQUIRED_FRAMES)}")
+    # The movable chain: from the root, follow the child that carries the revolute joint.
+    chain: list[str] = []
+    link = roots[0]
+    while True:
+        movable = [c for c in children[link] if parent_of[c][1].get("type") == "revolute"]
+        if len(movable) > 1:
+            raise ModelError(f"{path}: link {link!r} branches into {movable}; expected a serial chain")
+        if not movable:
+            break
+        child = movable[0]
+        chain.append(parent_of[child][1].get("name"))
+        inertial = links[child].find("inertial")
+        mass = (
+            None if inertial is None or inertial.find("mass") is None else inertial.find("mass").get("value")
+        )
+        if mass is None or float(mass) <= 0.0:
+            raise ModelError(f"{path}: link {child!r} has no positive <inertial><mass>")
+        link = child
+    if len(chain) != 6:
+        raise ModelError(f"{path}: expected a chain of 6 revolute joints, found {len(chain)}: {chain}")
+    sole_parent, sole_joint = parent_of["l_sole"]
+    origin = sole_joint.find("origin")
+    offset = [0.0] * 3 if origin is None else [float(s) for s in origin.get("xyz", "0 0 0").split()]
+    if sole_parent != roots[0] or not np.allclose(offset, 0.0):
+        raise ModelError(
+            f"{path}: frame 'l_sole' must sit at the origin of the root link {roots[0]!r} "
+            "so that q[0:3] is the left-sole pose"
+        )
+    return chain, roots[0]
+
+
+class ExoModel:
+    """The floating-base sagittal exoskeleton: Pinocchio model, data and planar helpers.
+
+    Build it with :meth:`from_urdf`. Coordinates ``q = [x_l, y_l, theta_l, q1..q6]``
+    [m, m, rad, rad x 6], velocities ``v`` likewise, ``nq == nv == 9``.
+
+    Attributes:
+        model: the ``pinocchio.Model`` (root joints PX, PY, RZ, then the six URDF joints).
+        data: a ``pinocchio.Data`` reused by every call of this object (not thread-safe:
+            give each thread or process its own ExoModel, or use :meth:`copy`).
+        urdf_path: the URDF the model was built from.
+        joint_names: the six actuated joints in chain order.
+        coordinate_names: the nine generalized coordinates.
+    """
+
+    nq: int = 9
+    nv: int = 9
+    n_joints: int = 6
+
+    def __init__(self, model: pin.Model, urdf_path: Path, joint_names: list[str]):
+        self.model = model
+        self.data = model.createData()
+        self.urdf_path = urdf_path
+        self.joint_names: tuple[str, ...] = tuple(joint_names)
+        self.coordinate_names: tuple[str, ...] = ROOT_JOINTS + self.joint_names
+        self.frame_names: tuple[str, ...] = tuple(
+            f.name for f in model.frames if f.type == pin.FrameType.BODY
+        )
+        self._frame_ids = {name: model.getFrameId(name, pin.FrameType.BODY) for name in self.frame_names}
+        #: The link carried by each joint from root_rz on (root_rz carries the root link).
+        self.body_names: tuple[str, ...] = tuple(
+            next(f.name for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == jid)
+            for jid in range(3, model.njoints)
+        )
+        B_a = np.zeros((9, 6))
+        B_a[3:, :] = np.eye(6)  # Eq. 2: joint torques act on q1..q6 only
+        B_a.flags.writeable = False
+        self.B_a = B_a
+        self._zero = np.zeros(9)
+        self._required_ids = [self.frame_id(n) for n in REQUIRED_FRAMES]
+        self._required_index = {n: k for k, n in enumerate(REQUIRED_FRAMES)}
+        self.lower_limits = np.array(model.lowerPositionLimit[3:])
+        self.upper_limits = np.array(model.upperPositionLimit[3:])
+        self._visual_model: pin.GeometryModel | None = None
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_urdf(cls, path: str | Path | None = None, *, gravity: float = 9.81) -> ExoModel:
+        """Load an exoskeleton URDF and add the planar floating base.
+
+        Args:
+            path: URDF file; default the packaged ``models/urdf/exo_sagittal.urdf``.
+            gravity: magnitude of gravity [m/s^2], acting along -y; 0 for a gravity-free model.
+
+        Raises:
+            FileMissingError: the file does not exist.
+            ModelError: the URDF is malformed or lacks a frame, a limit, or the 6-joint chain.
+        """
+        urdf_path = Path(path) if path is not None else default_urdf_path()
+        if not urdf_path.is_file():
+            raise FileMissingError("URDF file", urdf_path)
+        gravity = float(gravity)
+        if not math.isfinite(gravity) or gravity < 0:
+            raise ModelError(f"gravity: expected a finite magnitude >= 0 [m/s^2], got {gravity}")
+        joint_names, _ = _parse_urdf(urdf_path)
+        try:
+            chain = pin.buildModelFromUrdf(str(urdf_path))
+        except ValueError as err:
+            raise ModelError(f"{urdf_path}: Pinocchio could not load it ({err})") from None
+        model = pin.appendModel(_root_model(), chain, 1, pin.SE3.Identity())
+        model.name = chain.name
+        model.gravity = pin.Motion(np.array([0.0, -gravity, 0.0, 0.0, 0.0, 0.0]))
+        names = list(model.names)[4:]
+        if names != joint_names:
+            raise ModelError(
+                f"{urdf_path}: Pinocchio joint order {names} differs from the chain {joint_names}"
+            )
+        return cls(model, urdf_path, joint_names)
+
+    def copy(self) -> ExoModel:
+        """A new ExoModel sharing the Pinocchio model but with its own Data."""
+        return ExoModel(self.model, self.urdf_path, list(self.joint_names))
+
+    @property
+    def visual_model(self) -> pin.GeometryModel:
+        """The URDF's visual geometry attached to this model (for meshcat), built on first use."""
+        if self._visual_model is None:
+            chain = pin.buildModelFromUrdf(str(self.urdf_path))
+            geom = pin.buildGeomFromUrdf(chain, str(self.urdf_path), pin.GeometryType.VISUAL)
+            _, self._visual_model = pin.appendModel(
+                _root_model(), chain, pin.GeometryModel(), geom, 1, pin.SE3.Identity()
+            )
+        return self._visual_model
+
+    # ------------------------------------------------------------------ lookups
+    def frame_id(self, name: str) -> int:
+        """Pinocchio frame index of a named frame; UnknownNameError lists the known ones."""
+        try:
+            return self._frame_ids[name]
+        except KeyError:
+            raise UnknownNameError("frame", name, self.frame_names) from None
+
+    def configuration(self, joints, base=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """Full configuration from six joint angles [rad] and the left-sole pose (x, y, theta).
+
+        Returns q [m, m, rad, rad x 6], shape (9,).
+        """
+        q = np.empty(9)
+        q[:3] = _validate.vector("base", base, 3)
+        q[3:] = _validate.vector("joints", joints, 6)
+        return q
+
+    def standing_on(self, frame: str, pose, joints) -> np.ndarray:
+        """Configuration with six joint angles [rad] that puts ``frame`` at ``pose``.
+
+        ``pose`` is (x [m], y [m], theta [rad]); the floating base is solved in closed form
+        (a planar rigid transform), so e.g. ``standing_on("r_sole", (0.1, 0, 0), joints)``
+        gives the right-support configuration. Returns q, shape (9,).
+        """
+        x, y, th = _validate.vector("pose", pose, 3)
+        q = self.configuration(joints)
+        fx, fy, fth = self.frame_pose(q, frame)
+        base_th = th - fth
+        c, s = math.cos(base_th), math.sin(base_th)
+        q[0] = x - (c * fx - s * fy)
+        q[1] = y - (s * fx + c * fy)
+        q[2] = base_th
+        return q
+
+    # ------------------------------------------------------------------ kinematics
+    def _check_q(self, q) -> np.ndarray:
+        return _validate.vector("q", q, 9)
+
+    def frame_pose(self, q, name: str) -> FramePose:
+        """Planar pose (x [m], y [m], theta [rad]) of a named frame at configuration q (9,)."""
+        q = self._check_q(q)
+        fid = self.frame_id(name)
+        pin.forwardKinematics(self.model, self.data, q)
+        oMf = pin.updateFramePlacement(self.model, self.data, fid)
+        R, p = oMf.rotation, oMf.translation
+        return FramePose(float(p[0]), float(p[1]), math.atan2(R[1, 0], R[0, 0]))
+
+    def frame_poses(self, q, names: Iterable[str]) -> dict[str, FramePose]:
+        """Planar poses of several frames at q (9,), one kinematics pass."""
+        q = self._check_q(q)
+        ids = [(n, self.frame_id(n)) for n in names]
+        pin.forwardKinematics(self.model, self.data, q)
+        out = {}
+        for name, fid in ids:
+            oMf = pin.updateFramePlacement(self.model, self.data, fid)
+            R, p = oMf.rotation, oMf.translation
+            out[name] = FramePose(float(p[0]), float(p[1]), math.atan2(R[1, 0], R[0, 0]))
+        return out
+
+    def frame_position_3d(self, q, name: str) -> np.ndarray:
+        """3-D position [m] of a frame (z included, for drawing), shape (3,)."""
+        q = self._check_q(q)
+        fid = self.frame_id(name)
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, fid).translation.copy()
+
+    def planar_jacobian(self, q, name: str) -> np.ndarray:
+        """Planar Jacobian of a frame: rows (vx, vy, wz) of the LOCAL_WORLD_ALIGNED Jacobian.
+
+        Args:
+            q: configuration, shape (9,).
+            name: frame name.
+        Returns:
+            array of shape (3, 9) [m/rad, 1].
+        """
+        q = self._check_q(q)
+        fid = self.frame_id(name)
+        J = pin.computeFrameJacobian(self.model, self.data, q, fid, _LWA)
+        return J[_PLANAR_ROWS, :]
+
+    def frame_drift(self, q, v, name: str) -> np.ndarray:
+        """Classical drift ``J'(q, v) v`` of a frame [m/s^2, m/s^2, rad/s^2], shape (3,).
+
+        The classical acceleration of the frame origin at zero joint acceleration.
+        """
+        q = self._check_q(q)
+        v = _validate.vector("v", v, 9)
+        fid = self.frame_id(name)
+        pin.forwardKinematics(self.model, self.data, q, v, self._zero)
+        a = pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA)
+        lin, ang = a.linear, a.angular
+        return np.array([lin[0], lin[1], ang[2]])
+
+    # ------------------------------------------------------------------ dynamics
+    def terms(self, q, v, frames: Iterable[str] | None = None) -> DynamicsTerms:
+        """All terms of Eq. 2 at ``(q, v)`` plus planar Jacobians and drifts of ``frames``.
+
+        Args:
+            q: configuration [m, m, rad, rad x 6], shape (9,).
+            v: velocity [m/s, m/s, rad/s, rad/s x 6], shape (9,).
+            frames: frames whose Jacobians and drifts to return; default
+                :data:`REQUIRED_FRAMES` (contacts and interaction points).
+        Returns:
+            :class:`DynamicsTerms`; its arrays are new and owned by the caller.
+        """
+        q = self._check_q(q)
+        v = _validate.vector("v", v, 9)
+        if frames is None:
+            index, ids = self._required_index, self._required_ids
+        else:
+            names = tuple(frames)
+            ids = [self.frame_id(n) for n in names]
+            index = {n: k for k, n in enumerate(names)}
+        model, data = self.model, self.data
+        nf = len(ids)
+        acc6 = np.empty((nf, 6))
+        jac6 = np.empty((nf, 6, 9))
+        # Classical drifts need data.v, data.a with zero acceleration: do them first.
+        pin.forwardKinematics(model, data, q, v, self._zero)
+        for k, fid in enumerate(ids):
+            acc6[k] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        for k, fid in enumerate(ids):
+            jac6[k] = pin.getFrameJacobian(model, data, fid, _LWA)
+        planar_acc = acc6.take(_PLANAR_INDEX, axis=1)  # take: several times faster than fancy indexing
+        planar_jac = jac6.take(_PLANAR_INDEX, axis=1)
+        M = pin.crba(model, data, q)  # symmetric copy
+        C = pin.computeCoriolisMatrix(model, data, q, v).copy()
+        G = pin.computeGeneralizedGravity(model, data, q).copy()
+        nle = pin.nonLinearEffects(model, data, q, v).copy()
+        return DynamicsTerms(
+            M, C, G, nle, self.B_a, FrameArrays(index, planar_jac), FrameArrays(index, planar_acc)
+        )
+
+    def kinetic_energy(self, q, v) -> float:
+        """Kinetic energy [J] at ``(q, v)``."""
+        return float(
+            pin.computeKineticEnergy(self.model, self.data, self._check_q(q), _validate.vector("v", v, 9))
+        )
+
+    def potential_energy(self, q) -> float:
+        """Gravitational potential energy [J] at q (zero at y = 0 for every body)."""
+        return float(pin.computePotentialEnergy(self.model, self.data, self._check_q(q)))
+
+    def total_mass(self) -> float:
+        """Total mass of the exoskeleton [kg]."""
+        return float(sum(inertia.mass for inertia in self.model.inertias))
+
+    def center_of_mass(self, q) -> np.ndarray:
+        """Planar centre of mass (x, y) [m] at q, shape (2,)."""
+        return pin.centerOfMass(self.model, self.data, self._check_q(q))[:2].copy()
+
+    def __repr__(self) -> str:
+        return f"ExoModel({self.urdf_path.name!r}, nq=9, joints={list(self.joint_names)}, mass={self.total_mass():.1f} kg)"
+
+
+def _root_model() -> pin.Model:
+    """Three 1-DoF root joints PX -> PY -> RZ with a frame 'root' (index 1) on RZ."""
+    base = pin.Model()
+    big = np.array([1e3])
+    jid = 0
+    for name, joint in zip(
+        ROOT_JOINTS, (pin.JointModelPX(), pin.JointModelPY(), pin.JointModelRZ()), strict=True
+    ):
+        limit = np.array([4 * math.pi]) if name == "root_rz" else big
+        jid = base.addJoint(
+            jid, joint, pin.SE3.Identity(), name, np.array([np.inf]), np.array([np.inf]), -limit, limit
+        )
+    fid = base.addFrame(pin.Frame("root", jid, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    assert fid == 1
+    return base

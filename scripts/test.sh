@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Set up everything the tests need on a fresh machine, then run the whole test suite.
+# Usage: bash scripts/test.sh [pytest arguments]
+set -euo pipefail
+source "$(dirname "${BASH_SOURCE[0]}")/_env.sh" "[test]"
+cd "$ROOT"
+"$VENV/bin/ruff" check exo_pin tests benchmarks scripts
+"$PY" -m pytest "$@"
