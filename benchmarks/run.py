@@ -19,6 +19,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from timing import Timing, time_pair
 
 import exo_pin
+from exo_pin import constrained as K
+from exo_pin import phases as P
 from exo_pin.model import REQUIRED_FRAMES
 
 
@@ -46,6 +48,48 @@ def bench_terms(exo: exo_pin.ExoModel, q: np.ndarray, v: np.ndarray, reps: dict)
     return {"terms": t_terms, "pinocchio_calls_in_terms": t_bare}
 
 
+def _pin_constraint_setup(exo, phase):
+    models = []
+    for c in phase.contacts:
+        f = exo.model.frames[exo.frame_id(c.frame)]
+        ct = pin.ContactType.CONTACT_6D if 5 in c.rows else pin.ContactType.CONTACT_3D
+        models.append(
+            pin.RigidConstraintModel(ct, exo.model, f.parentJoint, f.placement, pin.LOCAL_WORLD_ALIGNED)
+        )
+    datas = [cm.createData() for cm in models]
+    data = exo.model.createData()
+    pin.initConstraintDynamics(exo.model, data, models, datas)
+    return models, datas, data, pin.ProximalSettings(1e-12, 1e-10, 50)
+
+
+def bench_phases(exo: exo_pin.ExoModel, reps: dict) -> dict:
+    """reduced_model and forward_dynamics per phase, next to pinocchio.constraintDynamics (same state)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    from phase_states import consistent_state
+
+    rng = np.random.default_rng(1)
+    out = {"reduced_model": {}, "forward_dynamics": {}, "pin_constraint_dynamics": {}}
+    for phase in P.ALL_PHASES:
+        q, v, _ = consistent_state(exo, phase, rng)
+        tau = rng.normal(scale=20, size=6)
+        tau_full = exo.B_a @ tau
+        models, datas, data, prox = _pin_constraint_setup(exo, phase)
+
+        def anchor(models=models, datas=datas, data=data, prox=prox, q=q, v=v, tau_full=tau_full):
+            pin.constraintDynamics(exo.model, data, q, v, tau_full, models, datas, prox)
+
+        t_red, t_pin = time_pair(
+            lambda phase=phase, q=q, v=v: K.reduced_model(exo, phase, q, v), anchor, **reps
+        )
+        t_fd, _ = time_pair(
+            lambda phase=phase, q=q, v=v, tau=tau: K.forward_dynamics(exo, phase, q, v, tau), anchor, **reps
+        )
+        out["reduced_model"][phase.name] = t_red
+        out["forward_dynamics"][phase.name] = t_fd
+        out["pin_constraint_dynamics"][phase.name] = t_pin
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, help="write the figures to this JSON file")
@@ -63,10 +107,16 @@ def main(argv: list[str] | None = None) -> int:
     v = rng.uniform(-1, 1, 9)
 
     t = bench_terms(exo, q, v, reps)
+    ph = bench_phases(exo, reps)
     rows = [
         ("ExoModel.terms()", t["terms"], t["pinocchio_calls_in_terms"]),
         ("  anchor: its bare Pinocchio calls", t["pinocchio_calls_in_terms"], None),
     ]
+    for name in ph["reduced_model"]:
+        anchor = ph["pin_constraint_dynamics"][name]
+        rows.append((f"reduced_model {name}", ph["reduced_model"][name], anchor))
+        rows.append((f"forward_dynamics {name}", ph["forward_dynamics"][name], anchor))
+        rows.append((f"  anchor: pinocchio.constraintDynamics {name}", anchor, None))
     print(f"{'figure':<44} {'median per call':>16}  {'[p10 .. p90]':<20} ratio")
     for name, timing, anchor in rows:
         ratio = f"{timing.median_us / anchor.median_us:5.2f}x" if anchor else ""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
+from . import _blas  # noqa: F401  (limits BLAS threads, see exo_pin/_blas.py)
 from .exceptions import (
     ClosureError,
     ConfigurationError,

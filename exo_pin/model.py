@@ -44,6 +44,7 @@ __all__ = [
     "ExoModel",
     "FrameArrays",
     "FramePose",
+    "RigidBodyModel",
     "joints_from_paper",
     "joints_to_paper",
 ]
@@ -229,7 +230,54 @@ def _parse_urdf(path: Path) -> tuple[list[str], str]:
     return chain, roots[0]
 
 
-class ExoModel:
+class RigidBodyModel:
+    """Any Pinocchio model with an actuation matrix: what the constrained layer needs.
+
+    ``exo_pin.constrained`` works on this interface, so it is not tied to the exoskeleton:
+    wrap a 3-D robot (e.g. from example-robot-data) with :meth:`floating` and give its
+    phases as data.
+
+    Attributes:
+        model: the ``pinocchio.Model``.
+        data: a ``pinocchio.Data`` reused by every call (not thread-safe).
+        B_a: actuation matrix, shape (nv, nu): generalized force = B_a tau.
+        sole_frames: foot name -> flat-contact frame (empty for robots without soles).
+    """
+
+    sole_frames: Mapping[str, str] = {}
+    planar: bool = False
+
+    def __init__(self, model: pin.Model, B_a: np.ndarray):
+        self.model = model
+        self.data = model.createData()
+        self.B_a = np.asarray(B_a, dtype=float)
+        self.B_a.flags.writeable = False
+        self.frame_names: tuple[str, ...] = tuple(
+            f.name for f in model.frames if f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)
+        )
+        self._frame_ids = {}
+        for k, f in enumerate(model.frames):
+            if f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME):
+                self._frame_ids.setdefault(f.name, k)
+        self._cache: dict = {}
+
+    @classmethod
+    def floating(cls, model: pin.Model) -> RigidBodyModel:
+        """Wrap a model whose first joint is a free-flyer: B_a = [0_{6 x nu}; I_nu]."""
+        nv = model.nv
+        B_a = np.zeros((nv, nv - 6))
+        B_a[6:, :] = np.eye(nv - 6)
+        return cls(model, B_a)
+
+    def frame_id(self, name: str) -> int:
+        """Pinocchio frame index of a named frame; UnknownNameError lists the known ones."""
+        try:
+            return self._frame_ids[name]
+        except KeyError:
+            raise UnknownNameError("frame", name, self.frame_names) from None
+
+
+class ExoModel(RigidBodyModel):
     """The floating-base sagittal exoskeleton: Pinocchio model, data and planar helpers.
 
     Build it with :meth:`from_urdf`. Coordinates ``q = [x_l, y_l, theta_l, q1..q6]``
@@ -247,26 +295,21 @@ class ExoModel:
     nq: int = 9
     nv: int = 9
     n_joints: int = 6
+    sole_frames: Mapping[str, str] = {"left": "l_sole", "right": "r_sole"}
+    planar: bool = True
 
     def __init__(self, model: pin.Model, urdf_path: Path, joint_names: list[str]):
-        self.model = model
-        self.data = model.createData()
+        B_a = np.zeros((9, 6))
+        B_a[3:, :] = np.eye(6)  # Eq. 2: joint torques act on q1..q6 only
+        super().__init__(model, B_a)
         self.urdf_path = urdf_path
         self.joint_names: tuple[str, ...] = tuple(joint_names)
         self.coordinate_names: tuple[str, ...] = ROOT_JOINTS + self.joint_names
-        self.frame_names: tuple[str, ...] = tuple(
-            f.name for f in model.frames if f.type == pin.FrameType.BODY
-        )
-        self._frame_ids = {name: model.getFrameId(name, pin.FrameType.BODY) for name in self.frame_names}
         #: The link carried by each joint from root_rz on (root_rz carries the root link).
         self.body_names: tuple[str, ...] = tuple(
             next(f.name for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == jid)
             for jid in range(3, model.njoints)
         )
-        B_a = np.zeros((9, 6))
-        B_a[3:, :] = np.eye(6)  # Eq. 2: joint torques act on q1..q6 only
-        B_a.flags.writeable = False
-        self.B_a = B_a
         self._zero = np.zeros(9)
         self._required_ids = [self.frame_id(n) for n in REQUIRED_FRAMES]
         self._required_index = {n: k for k, n in enumerate(REQUIRED_FRAMES)}
@@ -324,13 +367,6 @@ class ExoModel:
         return self._visual_model
 
     # ------------------------------------------------------------------ lookups
-    def frame_id(self, name: str) -> int:
-        """Pinocchio frame index of a named frame; UnknownNameError lists the known ones."""
-        try:
-            return self._frame_ids[name]
-        except KeyError:
-            raise UnknownNameError("frame", name, self.frame_names) from None
-
     def configuration(self, joints, base=(0.0, 0.0, 0.0)) -> np.ndarray:
         """Full configuration from six joint angles [rad] and the left-sole pose (x, y, theta).
 

@@ -82,7 +82,7 @@ FRAMES = {
 
 
 def _f(x: float) -> str:
-    return f"{x:.6g}"
+    return f"{x:.12g}"
 
 
 def _xyz(v) -> str:

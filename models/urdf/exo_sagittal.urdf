@@ -7,11 +7,11 @@
      Inertial values are assumed (README, Model parameters). -->
 <robot name="exo_sagittal">
   <link name="l_foot"><inertial><origin xyz="0.075 0.035 0"/><mass value="1.5"/><inertia ixx="0.0019" ixy="0" ixz="0" iyy="0.0104" iyz="0" izz="0.0097"/></inertial><visual><origin xyz="0.075 0.035 0"/><geometry><box size="0.27 0.07 0.10"/></geometry><material name="unit_grey"><color rgba="0.55 0.55 0.6 1"/></material></visual></link>
-  <link name="l_shank"><inertial><origin xyz="0 0.2 0"/><mass value="3"/><inertia ixx="0.048" ixy="0" ixz="0" iyy="0.004" iyz="0" izz="0.048"/></inertial><visual><origin xyz="0 0.215 0" rpy="1.5708 0 0"/><geometry><cylinder radius="0.035" length="0.43"/></geometry><material name="frame_blue"><color rgba="0.25 0.45 0.85 1"/></material></visual></link>
-  <link name="l_thigh"><inertial><origin xyz="0 0.23 0"/><mass value="4"/><inertia ixx="0.064" ixy="0" ixz="0" iyy="0.006" iyz="0" izz="0.064"/></inertial><visual><origin xyz="0 0.215 0" rpy="1.5708 0 0"/><geometry><cylinder radius="0.035" length="0.43"/></geometry><material name="frame_blue"><color rgba="0.25 0.45 0.85 1"/></material></visual></link>
+  <link name="l_shank"><inertial><origin xyz="0 0.2 0"/><mass value="3"/><inertia ixx="0.048" ixy="0" ixz="0" iyy="0.004" iyz="0" izz="0.048"/></inertial><visual><origin xyz="0 0.215 0" rpy="1.57079632679 0 0"/><geometry><cylinder radius="0.035" length="0.43"/></geometry><material name="frame_blue"><color rgba="0.25 0.45 0.85 1"/></material></visual></link>
+  <link name="l_thigh"><inertial><origin xyz="0 0.23 0"/><mass value="4"/><inertia ixx="0.064" ixy="0" ixz="0" iyy="0.006" iyz="0" izz="0.064"/></inertial><visual><origin xyz="0 0.215 0" rpy="1.57079632679 0 0"/><geometry><cylinder radius="0.035" length="0.43"/></geometry><material name="frame_blue"><color rgba="0.25 0.45 0.85 1"/></material></visual></link>
   <link name="pelvis"><inertial><origin xyz="-0.08 0.25 0"/><mass value="15"/><inertia ixx="0.466" ixy="0" ixz="0" iyy="0.266" iyz="0" izz="0.425"/></inertial><visual><origin xyz="-0.08 0.25 0"/><geometry><box size="0.20 0.50 0.30"/></geometry><material name="unit_grey"><color rgba="0.55 0.55 0.6 1"/></material></visual></link>
-  <link name="r_thigh"><inertial><origin xyz="0 -0.2 0"/><mass value="4"/><inertia ixx="0.064" ixy="0" ixz="0" iyy="0.006" iyz="0" izz="0.064"/></inertial><visual><origin xyz="0 -0.215 0" rpy="1.5708 0 0"/><geometry><cylinder radius="0.035" length="0.43"/></geometry><material name="frame_blue"><color rgba="0.25 0.45 0.85 1"/></material></visual></link>
-  <link name="r_shank"><inertial><origin xyz="0 -0.23 0"/><mass value="3"/><inertia ixx="0.048" ixy="0" ixz="0" iyy="0.004" iyz="0" izz="0.048"/></inertial><visual><origin xyz="0 -0.215 0" rpy="1.5708 0 0"/><geometry><cylinder radius="0.035" length="0.43"/></geometry><material name="frame_blue"><color rgba="0.25 0.45 0.85 1"/></material></visual></link>
+  <link name="r_thigh"><inertial><origin xyz="0 -0.2 0"/><mass value="4"/><inertia ixx="0.064" ixy="0" ixz="0" iyy="0.006" iyz="0" izz="0.064"/></inertial><visual><origin xyz="0 -0.215 0" rpy="1.57079632679 0 0"/><geometry><cylinder radius="0.035" length="0.43"/></geometry><material name="frame_blue"><color rgba="0.25 0.45 0.85 1"/></material></visual></link>
+  <link name="r_shank"><inertial><origin xyz="0 -0.23 0"/><mass value="3"/><inertia ixx="0.048" ixy="0" ixz="0" iyy="0.004" iyz="0" izz="0.048"/></inertial><visual><origin xyz="0 -0.215 0" rpy="1.57079632679 0 0"/><geometry><cylinder radius="0.035" length="0.43"/></geometry><material name="frame_blue"><color rgba="0.25 0.45 0.85 1"/></material></visual></link>
   <link name="r_foot"><inertial><origin xyz="0.075 -0.035 0"/><mass value="1.5"/><inertia ixx="0.0019" ixy="0" ixz="0" iyy="0.0104" iyz="0" izz="0.0097"/></inertial><visual><origin xyz="0.075 -0.035 0"/><geometry><box size="0.27 0.07 0.10"/></geometry><material name="unit_grey"><color rgba="0.55 0.55 0.6 1"/></material></visual></link>
   <joint name="l_ankle" type="revolute"><parent link="l_foot"/><child link="l_shank"/><origin xyz="0 0.07 0"/><axis xyz="0 0 1"/><limit lower="-0.7" upper="0.6" effort="300" velocity="8"/></joint>
   <joint name="l_knee" type="revolute"><parent link="l_shank"/><child link="l_thigh"/><origin xyz="0 0.43 0"/><axis xyz="0 0 1"/><limit lower="-0.05" upper="2" effort="300" velocity="8"/></joint>
@@ -38,27 +38,27 @@
   <link name="back"/>
   <joint name="back_fixed" type="fixed"><parent link="pelvis"/><child link="back"/><origin xyz="-0.12 0.35 0"/></joint>
   <link name="l_ankle_pivot_parent"/>
-  <joint name="l_ankle_pivot_parent_fixed" type="fixed"><parent link="l_foot"/><child link="l_ankle_pivot_parent"/><origin xyz="0.0799032 0.0660653 0"/></joint>
+  <joint name="l_ankle_pivot_parent_fixed" type="fixed"><parent link="l_foot"/><child link="l_ankle_pivot_parent"/><origin xyz="0.0799031794776 0.0660652942469 0"/></joint>
   <link name="l_ankle_pivot_child"/>
-  <joint name="l_ankle_pivot_child_fixed" type="fixed"><parent link="l_shank"/><child link="l_ankle_pivot_child"/><origin xyz="1.83697e-17 0.3 0"/></joint>
+  <joint name="l_ankle_pivot_child_fixed" type="fixed"><parent link="l_shank"/><child link="l_ankle_pivot_child"/><origin xyz="1.83697019872e-17 0.3 0"/></joint>
   <link name="l_knee_pivot_parent"/>
-  <joint name="l_knee_pivot_parent_fixed" type="fixed"><parent link="l_shank"/><child link="l_knee_pivot_parent"/><origin xyz="-0.036465 0.376192 0"/></joint>
+  <joint name="l_knee_pivot_parent_fixed" type="fixed"><parent link="l_shank"/><child link="l_knee_pivot_parent"/><origin xyz="-0.036464964979 0.376191949217 0"/></joint>
   <link name="l_knee_pivot_child"/>
-  <joint name="l_knee_pivot_child_fixed" type="fixed"><parent link="l_thigh"/><child link="l_knee_pivot_child"/><origin xyz="1.97168e-17 0.322 0"/></joint>
+  <joint name="l_knee_pivot_child_fixed" type="fixed"><parent link="l_thigh"/><child link="l_knee_pivot_child"/><origin xyz="1.97168134663e-17 0.322 0"/></joint>
   <link name="l_hip_pivot_parent"/>
-  <joint name="l_hip_pivot_parent_fixed" type="fixed"><parent link="l_thigh"/><child link="l_hip_pivot_parent"/><origin xyz="1.53081e-17 0.18 -0.1"/></joint>
+  <joint name="l_hip_pivot_parent_fixed" type="fixed"><parent link="l_thigh"/><child link="l_hip_pivot_parent"/><origin xyz="1.53080849893e-17 0.18 -0.1"/></joint>
   <link name="l_hip_pivot_child"/>
-  <joint name="l_hip_pivot_child_fixed" type="fixed"><parent link="pelvis"/><child link="l_hip_pivot_child"/><origin xyz="0.0658473 0.0359045 0"/></joint>
+  <joint name="l_hip_pivot_child_fixed" type="fixed"><parent link="pelvis"/><child link="l_hip_pivot_child"/><origin xyz="0.0658473047249 0.0359044908119 0"/></joint>
   <link name="r_hip_pivot_parent"/>
-  <joint name="r_hip_pivot_parent_fixed" type="fixed"><parent link="pelvis"/><child link="r_hip_pivot_parent"/><origin xyz="0.0658473 0.0359045 -0.1"/></joint>
+  <joint name="r_hip_pivot_parent_fixed" type="fixed"><parent link="pelvis"/><child link="r_hip_pivot_parent"/><origin xyz="0.0658473047249 0.0359044908119 -0.1"/></joint>
   <link name="r_hip_pivot_child"/>
-  <joint name="r_hip_pivot_child_fixed" type="fixed"><parent link="r_thigh"/><child link="r_hip_pivot_child"/><origin xyz="1.53081e-17 -0.25 0"/></joint>
+  <joint name="r_hip_pivot_child_fixed" type="fixed"><parent link="r_thigh"/><child link="r_hip_pivot_child"/><origin xyz="1.53080849893e-17 -0.25 0"/></joint>
   <link name="r_knee_pivot_parent"/>
-  <joint name="r_knee_pivot_parent_fixed" type="fixed"><parent link="r_thigh"/><child link="r_knee_pivot_parent"/><origin xyz="1.97168e-17 -0.108 0"/></joint>
+  <joint name="r_knee_pivot_parent_fixed" type="fixed"><parent link="r_thigh"/><child link="r_knee_pivot_parent"/><origin xyz="1.97168134663e-17 -0.108 0"/></joint>
   <link name="r_knee_pivot_child"/>
-  <joint name="r_knee_pivot_child_fixed" type="fixed"><parent link="r_shank"/><child link="r_knee_pivot_child"/><origin xyz="-0.036465 -0.0538081 0"/></joint>
+  <joint name="r_knee_pivot_child_fixed" type="fixed"><parent link="r_shank"/><child link="r_knee_pivot_child"/><origin xyz="-0.036464964979 -0.0538080507832 0"/></joint>
   <link name="r_ankle_pivot_parent"/>
-  <joint name="r_ankle_pivot_parent_fixed" type="fixed"><parent link="r_shank"/><child link="r_ankle_pivot_parent"/><origin xyz="1.83697e-17 -0.13 0"/></joint>
+  <joint name="r_ankle_pivot_parent_fixed" type="fixed"><parent link="r_shank"/><child link="r_ankle_pivot_parent"/><origin xyz="1.83697019872e-17 -0.13 0"/></joint>
   <link name="r_ankle_pivot_child"/>
-  <joint name="r_ankle_pivot_child_fixed" type="fixed"><parent link="r_foot"/><child link="r_ankle_pivot_child"/><origin xyz="0.0799032 -0.00393471 0"/></joint>
+  <joint name="r_ankle_pivot_child_fixed" type="fixed"><parent link="r_foot"/><child link="r_ankle_pivot_child"/><origin xyz="0.0799031794776 -0.00393470575313 0"/></joint>
 </robot>

@@ -1,0 +1,640 @@
+"""The hydraulic cylinders and valves (paper Eq. 27, 34-35) against independent computations."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+import exo_pin
+from exo_pin import hydraulics as hy
+from exo_pin.exceptions import FileMissingError, ParameterError
+
+ROOT = Path(__file__).resolve().parent.parent
+HYDRAULICS_TOML = ROOT / "models" / "hydraulics.toml"
+N_SAMPLES = 20
+
+
+@pytest.fixture(scope="module")
+def params() -> hy.HydraulicParameters:
+    return hy.HydraulicParameters.from_toml()
+
+
+def _random_joints(params: hy.HydraulicParameters, rng: np.random.Generator) -> np.ndarray:
+    return rng.uniform(params.lower_limits, params.upper_limits)
+
+
+def _random_pressures(params, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Chamber pressures [Pa] (6,) strictly inside (P_r, P_s)."""
+    lo, hi = params.return_pressure + 1e4, params.supply_pressure - 1e4
+    return rng.uniform(lo, hi, 6), rng.uniform(lo, hi, 6)
+
+
+# ---------------------------------------------------------------------------- geometry
+def test_moment_arm_is_derivative_of_cylinder_length(params, rng):
+    """dx_L/dq equals a central difference of x_L(q) (h = 1e-7 rad) to 1e-7 m/rad."""
+    h = 1e-7
+    for _ in range(N_SAMPLES):
+        q = _random_joints(params, rng)
+        fd = (hy.cylinder_length(params, q + h) - hy.cylinder_length(params, q - h)) / (2 * h)
+        arm = hy.moment_arm(params, q)
+        err = np.abs(arm - fd).max()
+        assert err < 1e-7, f"moment arm {arm} differs from finite difference {fd} by {err:.2e} at q={q}"
+
+
+def test_geometry_is_valid_over_the_whole_joint_range(params):
+    """Over each joint's range: x_L within [retracted, retracted + stroke], |dx_L/dq| >= 5 mm."""
+    q = np.linspace(params.lower_limits, params.upper_limits, 4001)  # (4001, 6), ends included
+    x_L = np.array([hy.cylinder_length(params, qi) for qi in q])
+    arm = np.array([hy.moment_arm(params, qi) for qi in q])
+    assert (x_L >= params.retracted_length).all(), f"x_L below retracted length: min {x_L.min(0)}"
+    assert (x_L <= params.retracted_length + params.stroke).all(), f"x_L beyond stroke: max {x_L.max(0)}"
+    assert (np.abs(arm) >= hy.MIN_MOMENT_ARM).all(), f"moment arm below 5 mm: min {np.abs(arm).min(0)}"
+    # Each arm keeps one sign, so the cylinder length is monotonic in q over the range.
+    assert (np.sign(arm) == np.sign(arm[0])).all(), "a moment arm changes sign within the joint range"
+
+
+def _pivot_distances(exo: exo_pin.ExoModel, joints: np.ndarray) -> np.ndarray:
+    q = exo.configuration(joints)
+    return np.array(
+        [
+            np.linalg.norm(
+                exo.frame_position_3d(q, f"{name}_pivot_parent")
+                - exo.frame_position_3d(q, f"{name}_pivot_child")
+            )
+            for name in exo.joint_names
+        ]
+    )
+
+
+def test_packaged_urdf_pivot_frames_match_cylinder_length(exo, params, rng):
+    """3-D distance between the URDF pivot frames of each joint equals x_L(q), to 1e-9 m
+    (scripts/make_urdf.py writes 12 significant digits)."""
+    assert exo.joint_names == hy.JOINT_NAMES
+    for _ in range(N_SAMPLES):
+        joints = rng.uniform(exo.lower_limits, exo.upper_limits)
+        d = _pivot_distances(exo, joints)
+        x_L = hy.cylinder_length(params, joints)
+        err = np.abs(d - x_L).max()
+        assert err < 1e-9, f"pivot-frame distance {d} differs from x_L {x_L} by {err:.2e} m at q={joints}"
+
+
+def test_default_joint_ranges_are_the_packaged_urdf_limits(exo, params):
+    """from_toml() without limits checks the geometry over the packaged URDF's joint limits."""
+    np.testing.assert_array_equal(params.lower_limits, exo.lower_limits)
+    np.testing.assert_array_equal(params.upper_limits, exo.upper_limits)
+    given = hy.HydraulicParameters.from_toml(lower_limits=exo.lower_limits, upper_limits=exo.upper_limits)
+    np.testing.assert_array_equal(given.cap_area, params.cap_area)
+
+
+def test_areas_follow_bore_and_rod(params):
+    """A1 = pi 0.025^2/4 = 4.909e-4 m^2 and A2 = pi (0.025^2 - 0.012^2)/4 = 3.778e-4 m^2 (DESIGN)."""
+    np.testing.assert_allclose(params.cap_area, math.pi * 0.025**2 / 4, rtol=1e-15)
+    np.testing.assert_allclose(params.rod_side_area, math.pi * (0.025**2 - 0.012**2) / 4, rtol=1e-15)
+    np.testing.assert_allclose(
+        params.cap_area, 4.91e-4, rtol=1e-3, err_msg="A1 differs from DESIGN's 4.91e-4"
+    )
+    np.testing.assert_allclose(
+        params.rod_side_area, 3.78e-4, rtol=1e-3, err_msg="A2 differs from DESIGN's 3.78e-4"
+    )
+
+
+# ---------------------------------------------------------------------------- chambers
+def test_chamber_volumes_stay_within_dead_and_full_volume(params):
+    """Over every joint range V1 in [V01, V01 + A1 stroke], V2 in [V02, V02 + A2 stroke], > 0."""
+    q = np.linspace(params.lower_limits, params.upper_limits, 4001)
+    V1, V2 = (np.array(v) for v in zip(*(hy.chamber_volumes(params, qi) for qi in q), strict=True))
+    assert (V1 > 0).all() and (V2 > 0).all(), "a chamber volume is not positive"
+    assert (V1 >= params.cap_dead_volume).all(), f"V1 below dead volume: min {V1.min(0)}"
+    assert (V1 <= params.cap_dead_volume + params.cap_area * params.stroke).all(), (
+        f"V1 too large: {V1.max(0)}"
+    )
+    assert (V2 >= params.rod_dead_volume).all(), f"V2 below dead volume: min {V2.min(0)}"
+    assert (V2 <= params.rod_dead_volume + params.rod_side_area * params.stroke).all(), (
+        f"V2 too large: {V2.max(0)}"
+    )
+    # Oil displaced: dV1/dq = A1 dx_L/dq and dV2/dq = -A2 dx_L/dq (finite difference, h = 1e-7).
+    qm, h = 0.5 * (params.lower_limits + params.upper_limits), 1e-7
+    dV1 = (hy.chamber_volumes(params, qm + h).V1 - hy.chamber_volumes(params, qm - h).V1) / (2 * h)
+    dV2 = (hy.chamber_volumes(params, qm + h).V2 - hy.chamber_volumes(params, qm - h).V2) / (2 * h)
+    arm = hy.moment_arm(params, qm)
+    np.testing.assert_allclose(dV1, params.cap_area * arm, rtol=1e-6, err_msg="dV1/dq != A1 dx_L/dq")
+    np.testing.assert_allclose(dV2, -params.rod_side_area * arm, rtol=1e-6, err_msg="dV2/dq != -A2 dx_L/dq")
+
+
+def _fixed_piston_rhs(p: hy.HydraulicParameters, u: np.ndarray):
+    q = 0.5 * (p.lower_limits + p.upper_limits)
+    qdot = np.zeros(6)
+
+    def rhs(_t, x):
+        return np.concatenate(hy.pressure_derivatives(p, q, qdot, x[:6], x[6:], u))
+
+    return rhs, hy.chamber_volumes(p, q)
+
+
+# Joints 0-2: supply -> cap chamber (P1 -> P_s, P2 -> P_r); joints 3-5 the other way.
+_FIXED_PISTON_U = np.array([3.0, 3.0, 3.0, -3.0, -3.0, -3.0])
+
+
+def test_fixed_piston_pressures_follow_the_closed_form(params):
+    """Piston fixed, valve held open, no leakage: a chamber connected to a port obeys
+    (V/beta) P' = k_q |x_v| sqrt(|P_port - P|), so sqrt|P_port - P| falls linearly,
+    by beta k_q |x_v| / (2 V) per second, until it reaches the port at t*. solve_ivp
+    (DOP853, rtol 1e-10) matches that to 1e-6 of (P_s - P_r) up to 0.9 t*."""
+    p = params.with_changes(leakage_coefficient=0.0)
+    u = _FIXED_PISTON_U
+    rhs, (V1, V2) = _fixed_piston_rhs(p, u)
+    Ps, Pr, beta, kq = p.supply_pressure, p.return_pressure, p.bulk_modulus, p.flow_gain
+    P0 = 0.5 * (Ps + Pr)
+    rate1 = beta * kq * np.abs(u) / (2 * V1)  # d sqrt|dP1| / dt [sqrt(Pa)/s]
+    rate2 = beta * kq * np.abs(u) / (2 * V2)
+    t_star = math.sqrt(Ps - P0) / max(rate1.max(), rate2.max())  # first chamber to reach its port
+    t = np.linspace(0.0, 0.9 * t_star, 201)
+    sol = solve_ivp(rhs, (0.0, t[-1]), np.full(12, P0), method="DOP853", t_eval=t, rtol=1e-10, atol=1e-3)
+    assert sol.success, sol.message
+    port1 = np.where(u >= 0, Ps, Pr)[:, None]  # P1 connected to supply (u > 0) or return
+    port2 = np.where(u >= 0, Pr, Ps)[:, None]
+    root1 = np.sqrt(np.abs(port1 - P0)) - rate1[:, None] * t
+    root2 = np.sqrt(np.abs(port2 - P0)) - rate2[:, None] * t
+    exact1 = port1 - np.sign(port1 - P0) * root1**2
+    exact2 = port2 - np.sign(port2 - P0) * root2**2
+    err = max(np.abs(sol.y[:6] - exact1).max(), np.abs(sol.y[6:] - exact2).max()) / (Ps - Pr)
+    assert err < 1e-6, f"fixed-piston pressures differ from the closed form by {err:.2e} of (P_s - P_r)"
+
+
+def test_fixed_piston_pressures_settle_near_the_ports_without_crossing(params):
+    """Piston fixed, valve held open at 3 V, packaged leakage C_t: the fed chamber rises
+    toward P_s, the drained one falls toward P_r, monotonically, never beyond them (1e-6 P_s),
+    and both settle where valve flow equals leakage, k_q x_v sqrt(d) = C_t (P_s - P_r - 2 d),
+    d being the distance to the port (to 1e-6 relative). solve_ivp LSODA, rtol 1e-9, 50 ms.
+
+    (Without leakage the pressures reach the ports in finite time, where sqrt is not
+    Lipschitz; the closed-form test above covers that case.)
+    """
+    p = params
+    u = _FIXED_PISTON_U
+    rhs, _ = _fixed_piston_rhs(p, u)
+    Ps, Pr = p.supply_pressure, p.return_pressure
+    t = np.linspace(0.0, 0.05, 501)
+    sol = solve_ivp(
+        rhs, (0.0, 0.05), np.full(12, 0.5 * (Ps + Pr)), method="LSODA", t_eval=t, rtol=1e-9, atol=1e-3
+    )
+    assert sol.success, sol.message
+    P1, P2 = sol.y[:6], sol.y[6:]
+    tol = 1e-6 * Ps
+    for name, P in (("P1", P1), ("P2", P2)):
+        assert P.min() >= Pr - tol and P.max() <= Ps + tol, f"{name} left [P_r, P_s]: {P.min()}..{P.max()} Pa"
+    rising = np.vstack([P1[:3], P2[3:]])  # chambers connected to supply
+    falling = np.vstack([P2[:3], P1[3:]])  # chambers connected to return
+    assert (np.diff(rising, axis=1) >= -tol).all(), "a chamber fed from supply lost pressure"
+    assert (np.diff(falling, axis=1) <= tol).all(), "a chamber drained to return gained pressure"
+    kx, C_t = p.flow_gain[0] * 3.0, p.leakage_coefficient[0]
+    d = brentq(lambda d: kx * math.sqrt(d) - C_t * (Ps - Pr - 2 * d), 0.0, 0.5 * (Ps - Pr), xtol=1e-12)
+    np.testing.assert_allclose(
+        Ps - rising[:, -1], d, rtol=1e-6, err_msg="fed chambers: wrong distance to P_s"
+    )
+    np.testing.assert_allclose(
+        falling[:, -1] - Pr, d, rtol=1e-6, err_msg="drained chambers: wrong distance to P_r"
+    )
+
+
+# ---------------------------------------------------------------------------- dynamics
+def test_hydraulic_spring_oscillates_at_the_natural_frequency(params):
+    """Valve closed, no leakage, joint inertia I = 0.3 kg m^2, no gravity: q oscillates at
+    omega_h = sqrt(beta (A1^2/V1 + A2^2/V2) / m_eff), m_eff = I / (dx_L/dq)^2, to 1e-4
+    relative (far inside the 5 % asked for: the amplitude, ~3e-5 rad, keeps the oil springs
+    linear, so only the zero-crossing interpolation and the integrator remain).
+
+    State per joint (q, q', P1, P2), all six joints at once (they are independent), started
+    at mid-range in static equilibrium (P_L = 0) with q' = 0.01 rad/s; solve_ivp DOP853,
+    rtol 1e-10; the period is the mean spacing of upward zero crossings of q - q0.
+    """
+    p = params.with_changes(leakage_coefficient=0.0)
+    inertia = np.full(6, 0.3)  # [kg m^2]
+    q0 = 0.5 * (p.lower_limits + p.upper_limits)
+    P10, P20 = hy.equilibrium_pressures(p, q0, np.zeros(6))
+    closed = np.zeros(6)
+
+    def rhs(_t, x):
+        q, qd, P1, P2 = x[:6], x[6:12], x[12:18], x[18:]
+        dP1, dP2 = hy.pressure_derivatives(p, q, qd, P1, P2, closed)
+        return np.concatenate([qd, hy.joint_torques(p, q, P1, P2) / inertia, dP1, dP2])
+
+    x0 = np.concatenate([q0, np.full(6, 0.01), P10, P20])
+    atol = np.concatenate([np.full(12, 1e-14), np.full(12, 1e-5)])
+    T = 0.3
+    t = np.linspace(0.0, T, 30001)
+    sol = solve_ivp(rhs, (0.0, T), x0, method="DOP853", t_eval=t, rtol=1e-10, atol=atol)
+    assert sol.success, sol.message
+    predicted = hy.hydraulic_natural_frequency(p, q0, hy.effective_piston_mass(p, q0, inertia)) / (
+        2 * math.pi
+    )
+    for i, name in enumerate(hy.JOINT_NAMES):
+        s = sol.y[i] - q0[i]
+        k = np.flatnonzero((s[:-1] < 0) & (s[1:] >= 0))
+        crossings = t[k] - s[k] * (t[k + 1] - t[k]) / (s[k + 1] - s[k])
+        assert len(crossings) >= 5, f"{name}: only {len(crossings)} oscillation periods in {T} s"
+        measured = 1.0 / np.diff(crossings).mean()
+        rel = abs(measured - predicted[i]) / predicted[i]
+        assert rel < 1e-4, (
+            f"{name}: oscillates at {measured:.4f} Hz, predicted {predicted[i]:.4f} Hz ({rel:.2e})"
+        )
+
+
+def test_knee_natural_frequency_is_tens_of_hz(params):
+    """DESIGN sanity figure: the knee carrying shank + foot (I = 0.3 kg m^2) has a hydraulic
+    natural frequency between 10 and 100 Hz everywhere in its range."""
+    for i in (1, 4):  # l_knee, r_knee
+        for qi in np.linspace(params.lower_limits[i], params.upper_limits[i], 201):
+            q = 0.5 * (params.lower_limits + params.upper_limits)
+            q[i] = qi
+            m_eff = hy.effective_piston_mass(params, q, np.full(6, 0.3))
+            f = hy.hydraulic_natural_frequency(params, q, m_eff)[i] / (2 * math.pi)
+            assert 10.0 <= f <= 100.0, f"{hy.JOINT_NAMES[i]} at q = {qi:.3f} rad: {f:.1f} Hz, not tens of Hz"
+
+
+def _no_load_steady_pressures(p: hy.HydraulicParameters, u: float) -> tuple[float, float]:
+    """Root solve of Q1/A1 = Q2/A2 with A1 P1 = A2 P2 for one cylinder (written out here)."""
+    A1, A2, Ps, Pr, kq = (
+        p.cap_area[0],
+        p.rod_side_area[0],
+        p.supply_pressure,
+        p.return_pressure,
+        p.flow_gain[0],
+    )
+    r = A1 / A2  # P2 = r P1 (zero load force)
+
+    def speed_mismatch(P1: float) -> float:
+        if u >= 0:
+            return kq * u * (math.sqrt(Ps - P1) / A1 - math.sqrt(r * P1 - Pr) / A2)
+        return kq * u * (math.sqrt(P1 - Pr) / A1 - math.sqrt(Ps - r * P1) / A2)
+
+    lo, hi = (Pr / r, Ps) if u >= 0 else (Pr, Ps / r)
+    P1 = brentq(speed_mismatch, lo + 1e-9, hi - 1e-9, xtol=1e-12, rtol=1e-15)
+    return P1, r * P1
+
+
+@pytest.mark.parametrize("u", [-10.0, -5.0, -1.0, 1.0, 5.0, 10.0])
+def test_no_load_piston_speed_is_flow_over_area(params, u):
+    """No load, constant valve opening, no leakage: at the steady pressures (A1 P1 = A2 P2,
+    Q1/A1 = Q2/A2, found by a root solve) with the piston moving at x_L' = Q1/A1, both
+    pressure derivatives vanish (to 1e-9 of beta A1 |x_L'| / V1) and the torque is zero."""
+    p = params.with_changes(leakage_coefficient=0.0)
+    P1s, P2s = _no_load_steady_pressures(p, u)
+    P1, P2 = np.full(6, P1s), np.full(6, P2s)
+    q = 0.5 * (p.lower_limits + p.upper_limits)
+    x_v = np.full(6, u)
+    Q1, Q2 = hy.valve_flows(p, x_v, P1, P2)
+    np.testing.assert_allclose(Q1 / p.cap_area, Q2 / p.rod_side_area, rtol=1e-9, err_msg="Q1/A1 != Q2/A2")
+    xdot_L = Q1 / p.cap_area  # piston speed [m/s]
+    assert np.all(np.sign(xdot_L) == np.sign(u)), f"piston moves against the valve: {xdot_L}"
+    qdot = xdot_L / hy.moment_arm(p, q)
+    dP1, dP2 = hy.pressure_derivatives(p, q, qdot, P1, P2, x_v)
+    scale = p.bulk_modulus * p.cap_area * np.abs(xdot_L) / hy.chamber_volumes(p, q).V1
+    assert np.abs(dP1).max() < 1e-9 * scale.min(), f"P1' = {dP1} at the no-load steady state (u = {u} V)"
+    assert np.abs(dP2).max() < 1e-9 * scale.min(), f"P2' = {dP2} at the no-load steady state (u = {u} V)"
+    np.testing.assert_allclose(hy.joint_torques(p, q, P1, P2), 0.0, atol=1e-9, err_msg="no-load torque != 0")
+
+
+def test_lumped_pressure_dynamics_match_eq35(params, rng):
+    """Eq. 34-35: P_L' = A1 P1' - A2 P2' = beta (K_q u - q_v q') without leakage, to 1e-9
+    relative; with leakage the difference is the LumpedTerms.leakage term."""
+    for leak in (0.0, 1e-13):
+        p = params.with_changes(leakage_coefficient=leak)
+        for _ in range(N_SAMPLES):
+            q = _random_joints(p, rng)
+            qdot = rng.uniform(-2.0, 2.0, 6)
+            P1, P2 = _random_pressures(p, rng)
+            u = rng.uniform(-p.voltage_limit, p.voltage_limit, 6)
+            dP1, dP2 = hy.pressure_derivatives(p, q, qdot, P1, P2, u)
+            dP_L = p.cap_area * dP1 - p.rod_side_area * dP2
+            terms = hy.lumped_terms(p, q, P1, P2, np.sign(u))
+            lumped = p.bulk_modulus * (terms.K_q * u - terms.q_v * qdot) + terms.leakage
+            scale = np.abs(p.bulk_modulus * terms.K_q * u) + np.abs(p.bulk_modulus * terms.q_v * qdot)
+            err = (np.abs(dP_L - lumped) / scale).max()
+            assert err < 1e-9, f"Eq. 35 identity off by {err:.2e} (relative), C_t = {leak}"
+            assert (terms.K_q > 0).all(), f"K_q not positive: {terms.K_q}"
+            np.testing.assert_array_equal(terms.h, hy.moment_arm(p, q))
+            if leak == 0.0:
+                np.testing.assert_array_equal(terms.leakage, 0.0)
+
+
+# ---------------------------------------------------------------------------- valve
+def test_valve_saturates_at_the_voltage_limit(params, rng):
+    """Commands beyond +-10 V give exactly the flows of +-10 V (x_v = sat(u))."""
+    P1, P2 = _random_pressures(params, rng)
+    lim = params.voltage_limit
+    assert lim == 10.0
+    for big in (10.0001, 25.0, 1e6):
+        for sgn in (1.0, -1.0):
+            at_limit = hy.valve_flows(params, np.full(6, sgn * lim), P1, P2)
+            beyond = hy.valve_flows(params, np.full(6, sgn * big), P1, P2)
+            np.testing.assert_array_equal(
+                beyond.Q1, at_limit.Q1, err_msg=f"Q1 not saturated at u = {sgn * big}"
+            )
+            np.testing.assert_array_equal(
+                beyond.Q2, at_limit.Q2, err_msg=f"Q2 not saturated at u = {sgn * big}"
+            )
+    # Below the limit the flow is linear in u.
+    half = hy.valve_flows(params, np.full(6, 0.5 * lim), P1, P2)
+    full = hy.valve_flows(params, np.full(6, lim), P1, P2)
+    np.testing.assert_allclose(2 * half.Q1, full.Q1, rtol=1e-15)
+
+
+def test_valve_flow_values_and_reverse_flow(params):
+    """Eq. 27 values; a pressure beyond its port reverses the flow (signed root, never NaN)."""
+    Ps, Pr, kq = params.supply_pressure, params.return_pressure, params.flow_gain
+    P_mid = np.full(6, 3.0e6)
+    Q1, Q2 = hy.valve_flows(params, np.full(6, 4.0), P_mid, P_mid)
+    np.testing.assert_allclose(Q1, kq * 4.0 * np.sqrt(Ps - 3.0e6), rtol=1e-15, err_msg="Q1, x_v > 0")
+    np.testing.assert_allclose(Q2, kq * 4.0 * np.sqrt(3.0e6 - Pr), rtol=1e-15, err_msg="Q2, x_v > 0")
+    Q1, Q2 = hy.valve_flows(params, np.full(6, -4.0), P_mid, P_mid)
+    np.testing.assert_allclose(Q1, -kq * 4.0 * np.sqrt(3.0e6 - Pr), rtol=1e-15, err_msg="Q1, x_v < 0")
+    np.testing.assert_allclose(Q2, -kq * 4.0 * np.sqrt(Ps - 3.0e6), rtol=1e-15, err_msg="Q2, x_v < 0")
+    # P1 above supply while connected to it: oil flows back to supply (Q1 < 0).
+    over = np.full(6, Ps + 1e5)
+    under = np.full(6, 0.5 * Pr)
+    Q1, Q2 = hy.valve_flows(params, np.full(6, 5.0), over, under)
+    assert np.isfinite(Q1).all() and np.isfinite(Q2).all(), "reverse flow gave NaN"
+    np.testing.assert_allclose(Q1, -kq * 5.0 * np.sqrt(1e5), rtol=1e-15, err_msg="reverse Q1 (P1 > P_s)")
+    # P2 below return while connected to it: oil is drawn in from return (Q2 < 0, into the chamber).
+    np.testing.assert_allclose(Q2, -kq * 5.0 * np.sqrt(0.5 * Pr), rtol=1e-15, err_msg="reverse Q2 (P2 < P_r)")
+    # Closed valve: no flow.
+    Q1, Q2 = hy.valve_flows(params, np.zeros(6), P_mid, P_mid)
+    assert (Q1 == 0).all() and (Q2 == 0).all()
+
+
+def test_second_order_valve_step_response(params):
+    """x_v'' = w^2 (sat(u) - x_v) - 2 z w x_v': a 5 V step follows the analytic second-order
+    response to 1e-7 V and stays within 5 % of 5 V after 4/(z w); a 25 V step settles at 10 V."""
+    w, z = params.valve_natural_frequency, params.valve_damping_ratio
+    T = 8.0 / (z * w)
+    t = np.linspace(0.0, T, 2001)
+    for u_cmd, target in ((5.0, 5.0), (25.0, 10.0), (-25.0, -10.0)):
+        u = np.full(6, u_cmd)
+
+        def rhs(_t, x, u=u):
+            return np.concatenate(hy.valve_derivatives(params, x[:6], x[6:], u))
+
+        sol = solve_ivp(rhs, (0.0, T), np.zeros(12), t_eval=t, method="DOP853", rtol=1e-11, atol=1e-12)
+        assert sol.success, sol.message
+        wd = w * math.sqrt(1 - z * z)
+        exact = target * (
+            1 - np.exp(-z * w * t) * (np.cos(wd * t) + z / math.sqrt(1 - z * z) * np.sin(wd * t))
+        )
+        err = np.abs(sol.y[0] - exact).max()
+        assert err < 1e-7, f"step {u_cmd} V: response differs from the analytic one by {err:.2e} V"
+        settled = t >= 4.0 / (z * w)
+        dev = np.abs(sol.y[:6, settled] - target).max()
+        assert dev <= 0.05 * abs(target), (
+            f"step {u_cmd} V: still {dev:.3f} V from {target} V after 4/(zeta omega)"
+        )
+        early = np.abs(sol.y[0, t <= 0.5 / (z * w)] - target).min()
+        assert early > 0.05 * abs(target), "valve responds faster than its natural frequency allows"
+
+
+# ---------------------------------------------------------------------------- torque
+def test_torque_is_load_force_times_moment_arm_and_does_the_same_work(params, rng):
+    """tau = P_L dx_L/dq, and virtual work tau . q' = P_L . x_L' with x_L' from a finite
+    difference of x_L along q + t q' (h = 1e-7 s), to 1e-7 relative."""
+    h = 1e-7
+    for _ in range(N_SAMPLES):
+        q = _random_joints(params, rng)
+        qdot = rng.uniform(-2.0, 2.0, 6)
+        P1, P2 = _random_pressures(params, rng)
+        tau = hy.joint_torques(params, q, P1, P2)
+        P_L = hy.load_force(params, P1, P2)
+        np.testing.assert_allclose(P_L, params.cap_area * P1 - params.rod_side_area * P2, rtol=1e-15)
+        np.testing.assert_allclose(tau, P_L * hy.moment_arm(params, q), rtol=1e-15)
+        xdot_L = (hy.cylinder_length(params, q + h * qdot) - hy.cylinder_length(params, q - h * qdot)) / (
+            2 * h
+        )
+        power_joint, power_piston = tau * qdot, P_L * xdot_L
+        err = np.abs(power_joint - power_piston).max() / np.abs(power_joint).max()
+        assert err < 1e-7, f"tau q' = {power_joint} but P_L x_L' = {power_piston} (relative {err:.2e})"
+
+
+def test_equilibrium_pressures_give_the_torque(params, rng):
+    """equilibrium_pressures: the torque is reproduced (1e-9 relative), P1 + P2 = P_s + P_r
+    where that stays in [P_r, P_s], both pressures within [P_r, P_s] always."""
+    Ps, Pr = params.supply_pressure, params.return_pressure
+    for _ in range(N_SAMPLES):
+        q = _random_joints(params, rng)
+        tau = rng.uniform(-60.0, 60.0, 6)  # [N m], feasible for every joint
+        P1, P2 = hy.equilibrium_pressures(params, q, tau)
+        np.testing.assert_allclose(hy.joint_torques(params, q, P1, P2), tau, rtol=1e-9, atol=1e-9)
+        assert ((P1 >= Pr) & (P1 <= Ps) & (P2 >= Pr) & (P2 <= Ps)).all(), f"P1 {P1}, P2 {P2} outside ports"
+    q = 0.5 * (params.lower_limits + params.upper_limits)
+    P1, P2 = hy.equilibrium_pressures(params, q, np.zeros(6))
+    np.testing.assert_allclose(P1 + P2, Ps + Pr, rtol=1e-12, err_msg="mean pressure not (P_s + P_r)/2")
+    # A torque beyond the cylinder's force: pressures clipped to the ports (maximum force).
+    P1, P2 = hy.equilibrium_pressures(params, q, np.full(6, 1e5) * np.sign(hy.moment_arm(params, q)))
+    np.testing.assert_allclose(P1, Ps)
+    np.testing.assert_allclose(P2, Pr)
+    # Large but feasible: the unbalanced pair would leave [P_r, P_s]; it is shifted, torque kept.
+    F_max = params.cap_area * Ps - params.rod_side_area * Pr
+    tau = 0.95 * F_max * hy.moment_arm(params, q)
+    P1, P2 = hy.equilibrium_pressures(params, q, tau)
+    np.testing.assert_allclose(hy.joint_torques(params, q, P1, P2), tau, rtol=1e-9)
+
+
+def test_pressures_in_range_flags_faults(params):
+    """Pressures in [0, P_s + margin] are fine; below 0 or above P_s + margin flag the joint."""
+    hi = params.supply_pressure + params.pressure_margin
+    P1 = np.array([0.0, hi, -1.0, 3e6, 3e6, hi + 1.0])
+    P2 = np.array([3e6, 0.0, 3e6, -1.0, hi + 1.0, 3e6])
+    np.testing.assert_array_equal(
+        hy.pressures_in_range(params, P1, P2), [True, True, False, False, False, False]
+    )
+
+
+def test_bulk_modulus_sweep_scales_the_natural_frequency(params):
+    """with_changes(bulk_modulus=beta/4) halves omega_h; the original stays unchanged (frozen)."""
+    q = 0.5 * (params.lower_limits + params.upper_limits)
+    m = hy.effective_piston_mass(params, q, np.full(6, 0.3))
+    soft = params.with_changes(bulk_modulus=params.bulk_modulus / 4)
+    np.testing.assert_allclose(
+        hy.hydraulic_natural_frequency(soft, q, m),
+        0.5 * hy.hydraulic_natural_frequency(params, q, m),
+        rtol=1e-14,
+    )
+    assert params.bulk_modulus == 7.0e8
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        params.bulk_modulus = 1.0  # type: ignore[misc]
+    with pytest.raises(ValueError, match="read-only"):
+        params.cap_area[0] = 1.0
+    zero_leak = params.with_changes(leakage_coefficient=0.0)  # scalar broadcast to (6,)
+    assert zero_leak.leakage_coefficient.shape == (6,) and not zero_leak.leakage_coefficient.any()
+    with pytest.raises(
+        ParameterError, match=r"HydraulicParameters\.bulk_modulus: expected a positive number"
+    ):
+        params.with_changes(bulk_modulus=-1.0)
+    with pytest.raises(ParameterError, match=r"unknown field\(s\) \['bulk'\]"):
+        params.with_changes(bulk=1.0)
+
+
+# ---------------------------------------------------------------------------- bad files
+def _dump_toml(doc: dict) -> str:
+    """Minimal TOML writer for the hydraulics layout (tables of scalars, one nesting level)."""
+
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return f'"{v}"'
+        return repr(v)
+
+    lines: list[str] = []
+
+    def table(name: str, d: dict) -> None:
+        lines.append(f"[{name}]")
+        lines.extend(f"{k} = {value(v)}" for k, v in d.items() if not isinstance(v, dict))
+        for k, v in d.items():
+            if isinstance(v, dict):
+                table(f"{name}.{k}", v)
+
+    for name, d in doc.items():
+        table(name, d)
+    return "\n".join(lines) + "\n"
+
+
+def _set(*keys_and_value):
+    *keys, v = keys_and_value
+
+    def edit(doc: dict) -> None:
+        d = doc
+        for k in keys[:-1]:
+            d = d[k]
+        d[keys[-1]] = v
+
+    return edit
+
+
+def _delete(*keys):
+    def edit(doc: dict) -> None:
+        d = doc
+        for k in keys[:-1]:
+            d = d[k]
+        del d[keys[-1]]
+
+    return edit
+
+
+def _combine(*edits):
+    def edit(doc: dict) -> None:
+        for e in edits:
+            e(doc)
+
+    return edit
+
+
+BAD_FILES = [
+    # (case, edit, words the message must contain)
+    ("negative bore", _set("cylinder", "bore_m", -0.025), ["cylinder.bore_m", "-0.025", "positive"]),
+    (
+        "rod >= bore",
+        _set("joints", "l_knee", "rod_m", 0.025),
+        ["joints.l_knee.rod_m", "0.025", "less than the bore"],
+    ),
+    (
+        "Ps <= Pr",
+        _set("supply", "supply_pressure_Pa", 5.0e4),
+        ["supply.supply_pressure_Pa", "50000", "above the return pressure"],
+    ),
+    ("Pr <= 0", _set("supply", "return_pressure_Pa", 0.0), ["supply.return_pressure_Pa", "positive"]),
+    ("beta <= 0", _set("supply", "bulk_modulus_Pa", 0.0), ["supply.bulk_modulus_Pa", "positive"]),
+    ("dead volume 0", _set("cylinder", "dead_volume_m3", 0.0), ["cylinder.dead_volume_m3", "positive"]),
+    ("k_q <= 0", _set("valve", "flow_gain", -9e-9), ["valve.flow_gain", "-9e-09", "positive"]),
+    ("sign 0", _set("joints", "r_hip", "sign", 0), ["joints.r_hip.sign", "-1 or +1", "0"]),
+    (
+        "stroke too short",
+        _set("joints", "l_knee", "stroke_m", 0.05),
+        ["joints.l_knee.stroke_m", "0.05", "joint range", "retracted + stroke"],
+    ),
+    (
+        "retracted too long",
+        _set("joints", "r_ankle", "retracted_length_m", 0.27),
+        ["joints.r_ankle.retracted_length_m", "0.27", "shortest cylinder length"],
+    ),
+    (
+        "moment arm vanishes",
+        _combine(
+            _set("joints", "l_ankle", "phi0_rad", 0.3),
+            _set("joints", "l_ankle", "retracted_length_m", 0.01),
+            _set("joints", "l_ankle", "stroke_m", 1.0),
+        ),
+        ["joints.l_ankle.phi0_rad", "0.3", "|dx_L/dq| >= 0.005"],
+    ),
+    ("unknown key", _set("cylinder", "colour", "red"), ["[cylinder]", "unknown", "colour"]),
+    ("unknown joint key", _set("joints", "l_hip", "pivot_m", 0.1), ["[joints.l_hip]", "unknown", "pivot_m"]),
+    ("missing key", _delete("valve", "flow_gain"), ["[valve]", "missing", "flow_gain"]),
+    ("missing joint", _delete("joints", "r_ankle"), ["[joints]", "missing", "r_ankle"]),
+    ("missing table", _delete("supply"), ["top level", "missing", "supply"]),
+    (
+        "not a number",
+        _set("supply", "bulk_modulus_Pa", "7e8"),
+        ["supply.bulk_modulus_Pa", "a number", "'7e8'"],
+    ),
+    ("not a bool", _set("valve", "dynamics", 1), ["valve.dynamics", "true or false"]),
+    (
+        "not finite",
+        _set("cylinder", "leakage_m3_per_s_Pa", math.inf),
+        ["cylinder.leakage_m3_per_s_Pa", "finite"],
+    ),
+]
+
+
+def test_unmodified_copy_loads(tmp_path, params):
+    """Control for the bad-file cases: the packaged file written back by _dump_toml loads equal."""
+    path = tmp_path / "hydraulics.toml"
+    path.write_text(_dump_toml(tomllib.loads(HYDRAULICS_TOML.read_text())))
+    copy = hy.HydraulicParameters.from_toml(path)
+    for f in dataclasses.fields(params):
+        np.testing.assert_array_equal(getattr(copy, f.name), getattr(params, f.name), err_msg=f.name)
+
+
+@pytest.mark.parametrize(("case", "edit", "words"), BAD_FILES, ids=[c[0] for c in BAD_FILES])
+def test_bad_parameter_file_names_file_key_and_value(tmp_path, case, edit, words):
+    """A modified copy of models/hydraulics.toml raises ParameterError naming the file, the
+    key, the bad value and what was expected."""
+    doc = tomllib.loads(HYDRAULICS_TOML.read_text())
+    edit(doc)
+    path = tmp_path / "hydraulics.toml"
+    path.write_text(_dump_toml(doc))
+    with pytest.raises(ParameterError) as info:
+        hy.HydraulicParameters.from_toml(path)
+    message = str(info.value)
+    assert str(path) in message, f"{case}: message does not name the file: {message}"
+    for word in words:
+        assert word in message, f"{case}: message lacks {word!r}: {message}"
+    assert isinstance(info.value, ValueError)
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    """Text that is not TOML is a ParameterError naming the file; a missing file is FileMissingError."""
+    path = tmp_path / "broken.toml"
+    path.write_text("[supply\nsupply_pressure_Pa = = 7e6\n")
+    with pytest.raises(ParameterError, match="not valid TOML") as info:
+        hy.HydraulicParameters.from_toml(path)
+    assert str(path) in str(info.value)
+    missing = tmp_path / "nowhere.toml"
+    with pytest.raises(FileMissingError) as info:
+        hy.HydraulicParameters.from_toml(missing)
+    assert str(missing) in str(info.value) and isinstance(info.value, FileNotFoundError)
+
+
+def test_joint_limits_argument_is_checked(tmp_path):
+    """Joint limits of the wrong shape are a ShapeError; a range the stroke cannot cover is a
+    ParameterError naming the stroke key."""
+    with pytest.raises(exo_pin.ShapeError, match=r"lower_limits: expected shape \(6,\)"):
+        hy.HydraulicParameters.from_toml(lower_limits=np.zeros(5), upper_limits=np.ones(6))
+    lower = np.array([-0.7, -0.3, -1.6, -0.6, -2.0, -0.6])  # l_knee hyperextends beyond its stroke
+    upper = np.array([0.6, 2.0, 0.6, 1.6, 0.05, 0.7])
+    with pytest.raises(ParameterError, match=r"joints\.l_knee\.stroke_m: expected at least"):
+        hy.HydraulicParameters.from_toml(lower_limits=lower, upper_limits=upper)
