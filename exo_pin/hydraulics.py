@@ -109,6 +109,7 @@ _CYLINDER_KEYS = {
     "rod_m": "rod_diameter",
     "dead_volume_m3": ("cap_dead_volume", "rod_dead_volume"),
     "leakage_m3_per_s_Pa": "leakage_coefficient",
+    "viscous_friction_N_s_per_m": "viscous_friction",
 }
 _JOINT_KEYS = {
     "parent_pivot_m": "parent_pivot",
@@ -169,6 +170,7 @@ class HydraulicParameters:
         cap_dead_volume: dead volume of the cap-side chamber V01 [m^3].
         rod_dead_volume: dead volume of the rod-side chamber V02 [m^3].
         leakage_coefficient: internal leakage C_t [m^3/(s Pa)], >= 0.
+        viscous_friction: piston viscous friction b_v [N s/m], >= 0 (joint damping b_v h^2).
         flow_gain: valve flow gain k_q [m^3/(s V sqrt(Pa))].
         parent_pivot: pivot distance a from the joint axis on the parent link [m].
         child_pivot: pivot distance b from the joint axis on the child link [m].
@@ -195,6 +197,7 @@ class HydraulicParameters:
     cap_dead_volume: np.ndarray
     rod_dead_volume: np.ndarray
     leakage_coefficient: np.ndarray
+    viscous_friction: np.ndarray
     flow_gain: np.ndarray
     parent_pivot: np.ndarray
     child_pivot: np.ndarray
@@ -226,6 +229,7 @@ class HydraulicParameters:
         "cap_dead_volume",
         "rod_dead_volume",
         "leakage_coefficient",
+        "viscous_friction",
         "flow_gain",
         "parent_pivot",
         "child_pivot",
@@ -310,6 +314,7 @@ class HydraulicParameters:
         ):
             each(name, lambda x: x <= 0.0, "a positive number")
         each("leakage_coefficient", lambda x: x < 0.0, "a number >= 0")
+        each("viscous_friction", lambda x: x < 0.0, "a number >= 0")
         for i in np.flatnonzero(self.rod_diameter >= self.bore_diameter):
             raise _FieldProblem(
                 "rod_diameter",
@@ -698,6 +703,18 @@ def joint_torques(
         P1, P2: cap- and rod-side chamber pressures [Pa], shape (6,).
     """
     return load_force(params, P1, P2) * moment_arm(params, q_joints)  # tau = h P_L
+
+
+def friction_torques(
+    params: HydraulicParameters, q_joints: np.ndarray, qdot_joints: np.ndarray
+) -> np.ndarray:
+    """Joint torques of the pistons' viscous friction ``-b_v h^2 q'`` [N m], shape (6,).
+
+    The piston force ``-b_v x_L'`` with ``x_L' = h q'`` acts on the joint through the
+    moment arm h; it is the paper's ``B q'`` term (Eq. 30) with ``B = b_v h^2``.
+    """
+    h = moment_arm(params, q_joints)
+    return -params.viscous_friction * h * h * qdot_joints
 
 
 def pressures_in_range(params: HydraulicParameters, P1: np.ndarray, P2: np.ndarray) -> np.ndarray:

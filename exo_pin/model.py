@@ -351,6 +351,29 @@ class ExoModel(RigidBodyModel):
             )
         return cls(model, urdf_path, joint_names)
 
+    def with_added_mass(self, body: str, mass: float, com=(0.0, 0.0, 0.0)) -> ExoModel:
+        """A copy of this model with a point mass attached to a link (e.g. the paper's Set 3
+        2.72 kg on the right shank: ``with_added_mass("r_shank", 2.72, (0, -0.2, 0))``).
+
+        Args:
+            body: a link name from :attr:`body_names`.
+            mass: added mass [kg], > 0.
+            com: its position in the link frame [m], shape (3,) or (2,).
+        """
+        if body not in self.body_names:
+            raise UnknownNameError("body", body, self.body_names)
+        mass = _validate.positive("mass", mass)
+        c = np.zeros(3)
+        c[: len(com)] = _validate.vector("com", com, len(com))
+        model = self.model.copy()
+        frame = model.frames[self.frame_id(body)]
+        point = frame.placement.act(c)  # in the joint frame
+        model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + pin.Inertia(
+            mass, point, np.zeros((3, 3))
+        )
+        out = ExoModel(model, self.urdf_path, list(self.joint_names))
+        return out
+
     def copy(self) -> ExoModel:
         """A new ExoModel sharing the Pinocchio model but with its own Data."""
         return ExoModel(self.model, self.urdf_path, list(self.joint_names))
