@@ -78,3 +78,104 @@ class Controller(Protocol):
 
     def signals(self) -> Mapping[str, np.ndarray]:
         """Internal signals to log this sample (e.g. desired joints), name -> array."""
+
+
+# ----------------------------------------------------------------------------- cascade plumbing
+class DesiredMotion(NamedTuple):
+    """Desired motion of all coordinates at one sample.
+
+    Attributes:
+        q: configuration [m, rad], shape (9,) (dependent coordinates closed on the contacts).
+        v: velocity, shape (9,). a: acceleration, shape (9,) (independent ones exact;
+            dependent ones may be approximate). jerk: third derivative, shape (9,) or None.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    jerk: np.ndarray | None = None
+
+
+class HighLevel(Protocol):
+    """Produces the desired motion each sample (a trajectory, or FARC's inferred intent)."""
+
+    def reset(self, context: ControllerContext) -> None: ...
+
+    def desired(self, t: float, measurement: Measurement) -> DesiredMotion: ...
+
+    def signals(self) -> Mapping[str, np.ndarray]: ...
+
+
+class LowLevel(Protocol):
+    """Tracks a desired motion with the six valve voltages."""
+
+    def reset(self, context: ControllerContext) -> None: ...
+
+    def command(self, t: float, measurement: Measurement, desired: DesiredMotion) -> np.ndarray: ...
+
+    def signals(self) -> Mapping[str, np.ndarray]: ...
+
+
+class CascadeController:
+    """High level (desired motion) + low level (valve voltages): the paper's Fig. 3 structure.
+
+    ``name`` defaults to ``"<high>+<low>"``, e.g. ``"FARC+C2"``.
+    """
+
+    def __init__(self, high: HighLevel, low: LowLevel, name: str | None = None):
+        self.high, self.low = high, low
+        self.name = name or f"{getattr(high, 'name', 'ref')}+{getattr(low, 'name', 'low')}"
+        self._desired: DesiredMotion | None = None
+
+    def reset(self, context: ControllerContext) -> None:
+        self.high.reset(context)
+        self.low.reset(context)
+
+    def step(self, t: float, measurement: Measurement) -> np.ndarray:
+        self._desired = self.high.desired(t, measurement)
+        return self.low.command(t, measurement, self._desired)
+
+    def signals(self) -> Mapping[str, np.ndarray]:
+        out = {}
+        if self._desired is not None:
+            out["q_desired"] = self._desired.q
+            out["v_desired"] = self._desired.v
+        out.update(self.high.signals())
+        out.update(self.low.signals())
+        return out
+
+
+class TrajectoryReference:
+    """A prescribed desired motion (the paper's Set 1): ``motion(t) -> DesiredMotion``.
+
+    Use :meth:`from_human` to track the human's joint trajectory (closure already done).
+    """
+
+    name = "ref"
+
+    def __init__(self, motion):
+        self.motion = motion
+
+    @classmethod
+    def from_human(cls, human, reference=None) -> TrajectoryReference:
+        """Desired = the human's configuration (``human.at(t).q, .v``); accelerations of the
+        independent coordinates from ``reference.evaluate(t).qdd`` when given (else zero)."""
+        independent = np.array(human.phase.independent) if hasattr(human, "phase") else None
+
+        def motion(t):
+            s = human.at(t)
+            a = np.zeros(9)
+            if reference is not None and independent is not None:
+                a[independent] = reference.evaluate(t).qdd
+            return DesiredMotion(s.q, s.v, a)
+
+        return cls(motion)
+
+    def reset(self, context: ControllerContext) -> None:
+        pass
+
+    def desired(self, t: float, measurement: Measurement) -> DesiredMotion:
+        return self.motion(t)
+
+    def signals(self) -> Mapping[str, np.ndarray]:
+        return {}

@@ -2,15 +2,22 @@
 
 :class:`FilteredDifference` is the C1 baseline's velocity estimate: a backward difference
 passed through a first-order low-pass filter (bandwidth a parameter).
+:class:`StateVariableFilter` is the linear differentiator of the high-level controller
+(DESIGN.md section 7): a 4th-order state-variable filter that gives the desired motion and
+its first three derivatives.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from .._validate import positive
+from ..exceptions import ParameterError
+
+__all__ = ["Derivatives", "FilteredDifference", "StateVariableFilter"]
 
 
 class FilteredDifference:
@@ -40,3 +47,108 @@ class FilteredDifference:
         self.v += (1.0 - a) / self.dt * (x - self.x_prev)
         self.x_prev[:] = x
         return self.v
+
+
+class Derivatives(NamedTuple):
+    """Output of :meth:`StateVariableFilter.update`: the filtered signal and its derivatives.
+
+    Each has shape (size,) [signal units times s^-k]; new arrays each update.
+    """
+
+    value: np.ndarray
+    d1: np.ndarray
+    d2: np.ndarray
+    d3: np.ndarray
+
+
+class StateVariableFilter:
+    """Linear differentiator: the state-variable filter ``w^n / (s + w)^n`` (default n = 4).
+
+    The filter's states are the filtered signal y and its first n - 1 derivatives:
+
+        y^(n) = w^n (x - y) - sum_{i=1}^{n-1} C(n, i) w^(n-i) y^(i),
+
+    whose characteristic polynomial is ``(s + w)^n`` (all poles at -w, critically damped): no
+    overshoot, a monotone step response, unit DC gain. Compared with Butterworth poles of the
+    same bandwidth it lags a little more but never rings, which a trajectory fed to a tracking
+    controller should not. For a sinusoid of frequency Omega the output (and every derivative)
+    has gain ``(1 + (Omega/w)^2)^(-n/2)`` and lags by ``n atan(Omega/w)`` (group delay n / w
+    at low frequency); the first three derivatives are exact derivatives of y.
+
+    Discretisation: exact for a first-order-hold input (the samples joined by straight lines,
+    the "triangle hold"), from one matrix exponential at construction. The filter is causal
+    (the segment ending at the new sample is integrated) and adds no hold delay, unlike a
+    zero-order hold (dt / 2). Per update: one ``(n, n + 2) @ (n + 2, size)`` product.
+
+    Args:
+        size: number of channels.
+        order: n >= 4 (the first three derivatives are returned).
+        bandwidth: w [rad/s] (default 2 pi 20 Hz).
+        dt: sampling period [s] (default 1e-4, DESIGN.md section 7).
+    """
+
+    def __init__(self, size: int, order: int = 4, bandwidth: float = 2 * math.pi * 20.0, dt: float = 1e-4):
+        if isinstance(order, bool) or not isinstance(order, int | np.integer) or order < 4:
+            raise ParameterError(f"StateVariableFilter: order: expected an integer >= 4, got {order!r}")
+        if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+            raise ParameterError(f"StateVariableFilter: size: expected an integer >= 1, got {size!r}")
+        self.size, self.order = int(size), int(order)
+        self.bandwidth = positive("bandwidth", bandwidth)
+        self.dt = positive("dt", dt)
+        self.G = _first_order_hold(self.order, self.bandwidth, self.dt)  # [Phi, B0, B1], (n, n + 2)
+        n = self.order
+        self._Z = np.zeros((n + 2, self.size))  # [state (n rows); previous input; input]
+
+    @property
+    def state(self) -> np.ndarray:
+        """The filter state [y, y', ..., y^(n-1)], shape (order, size) (a view)."""
+        return self._Z[: self.order]
+
+    def reset(self, x0, d1=0.0, d2=0.0, d3=0.0) -> None:
+        """Seed the state (bumpless transfer): y = x0, y' = d1, y'' = d2, y''' = d3, higher 0.
+
+        ``x0`` is also taken as the previous input sample. Each argument has shape (size,) or
+        is a scalar.
+        """
+        Z, n = self._Z, self.order
+        Z[:] = 0.0
+        Z[0], Z[1], Z[2], Z[3] = x0, d1, d2, d3
+        Z[n] = x0
+
+    def update(self, x) -> Derivatives:
+        """Feed the next sample x (size,); returns the filter state at that sample.
+
+        Not checked (hot path); a wrong shape raises numpy's broadcasting error.
+        """
+        Z, n = self._Z, self.order
+        Z[n + 1] = x
+        X = self.G @ Z  # exact FOH step from the previous sample to this one
+        Z[:n] = X
+        Z[n] = Z[n + 1]
+        return Derivatives(X[0], X[1], X[2], X[3])
+
+
+def _first_order_hold(n: int, w: float, dt: float) -> np.ndarray:
+    """``[Phi, B0, B1]`` (n, n + 2) with ``z_{k+1} = Phi z_k + B0 x_k + B1 x_{k+1}``.
+
+    Exact for x linear between samples: expm of the (n + 2) augmented generator
+    ``[[A dt, B dt, 0], [0, 0, 1], [0, 0, 0]]`` (states z, x, and the step x_{k+1} - x_k).
+    Computed on the scaled states y^(i) / w^i (entries of order w dt) and scaled back.
+    """
+    from scipy.linalg import expm
+
+    A = np.zeros((n, n))
+    A[np.arange(n - 1), np.arange(1, n)] = 1.0
+    A[n - 1] = [-math.comb(n, i) for i in range(n)]  # (s + 1)^n in the scaled states
+    M = np.zeros((n + 2, n + 2))
+    M[:n, :n] = A * (w * dt)
+    M[n - 1, n] = w * dt
+    M[n, n + 1] = 1.0
+    E = expm(M)
+    Phi, G1, G2 = E[:n, :n], E[:n, n], E[:n, n + 1]
+    scale = w ** np.arange(n)  # z_i = w^i zeta_i
+    out = np.empty((n, n + 2))
+    out[:, :n] = Phi * scale[:, None] / scale[None, :]
+    out[:, n] = (G1 - G2) * scale
+    out[:, n + 1] = G2 * scale
+    return out

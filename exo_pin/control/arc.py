@@ -1,0 +1,227 @@
+"""C2: the MIMO adaptive robust backstepping controller (paper Eqs. 39-45), any phase.
+
+Written once against a phase's reduced model (:func:`exo_pin.constrained.reduced_model`),
+so the same code controls single support, double support, heel strike and toe off: only
+the torque allocation differs (square solve, the paper's ratio rule, or a QP).
+
+Per sample, with ``ind`` the phase's independent coordinates:
+
+1. Velocity observer (Eqs. 41-42, implementable form, see below): ``y, w`` estimate
+   ``q_ind`` and ``q'_ind``.
+2. ``z2 = q_ind - q_d``, ``q'_r = q'_d - K2 z2``, ``z3 = q'_ind - q'_r`` (Eq. 39), with the
+   observer's velocity.
+3. Virtual torque ``tau_d = M q''_r + C q'_r + G + B q'_r - Delta3 - J_hm^T F_hm - K3 z3``
+   (Eq. 39); ``B q'_r`` is the cylinders' viscous friction seen in the reduced coordinates.
+4. Allocation ``B_r h P_Ld = tau_d`` (Eq. 40; :mod:`exo_pin.control.allocation`).
+5. ``z4 = P_L - P_Ld``; desired flow ``Q_Ld = (P'_Ldc + beta q_v q'_j - Delta4 - h B_r^T z3 -
+   K4 z4) / beta`` (Eq. 43) and valve voltage ``u = Q_Ld / K_q`` (Eq. 45), the chamber
+   pressure drops of K_q chosen by the sign of Q_Ld.
+
+Choices the paper leaves open (DESIGN.md section 7), made here:
+
+- ``P'_Ldc`` is the backward difference of P_Ld over one sample (it contains the calculable
+  part and, to first order, the rest); no directional difference.
+- Observer: the paper's Eq. 42 feeds back ``e_o2``, which contains the unmeasured velocity.
+  We keep its structure — the reduced model driven by the measured load pressures and
+  interaction forces, corrected by the position error — as a Luenberger observer:
+  ``y' = w + L1 e``, ``w' = M^-1 (B_r h P_L + J_hm^T F_hm - C w - G - B w) + L2 e``,
+  ``e = q_ind - y``, with ``L1 = 2 w_o``, ``L2 = w_o^2`` (w_o = the paper's K_o1), so that with
+  an exact model the error obeys ``e'' + 2 w_o e' + w_o^2 e = 0``. Forward-Euler at the
+  sampling period.
+- Parameter adaptation (Eq. 44) is available for the lumped disturbances Delta3 (k) and
+  Delta4 (6) with projection bounds; the rates are zero by default, as in the paper.
+- The robust terms are the linear ones (K3 z3, K4 z4): the paper's nonlinear robust terms
+  and the ``g ||Gamma phi||^2`` gain boosts are zero with zero adaptation rates.
+
+Gains (the paper's §4.1): left support K2 = 40, K3 = 100, K4 = 100, K_o1 = 40; double
+support K2 = 320, K3 = 800, K4 = 800, K_o1 = 320.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import constrained
+from ..hydraulics import _length_and_arm, _volumes
+from ..phases import Phase
+from .adaptation import ProjectedEstimate
+from .controller import ControllerContext, DesiredMotion, Measurement
+
+__all__ = ["ARCGains", "AdaptiveRobustLowLevel"]
+
+
+@dataclass(frozen=True)
+class ARCGains:
+    """C2 gains (scalars apply to every component).
+
+    Attributes:
+        K2: position feedback [1/s]. K3: velocity-error feedback [N m s/rad].
+        K4: load-force feedback [1/s]. observer_bandwidth: w_o [rad/s] (the paper's K_o1).
+        disturbance_rate: adaptation rate of Delta3 [N m/(rad s)... per unit z3]; 0 = off.
+        pressure_disturbance_rate: adaptation rate of Delta4; 0 = off.
+        disturbance_bound: |Delta3| bound [N m]; pressure_disturbance_bound: |Delta4| [N/s].
+        allocation: "auto" (square when k = 6, the ratio rule in double support, else QP),
+            "ratio" or "qp".
+    """
+
+    K2: float = 40.0
+    K3: float = 100.0
+    K4: float = 100.0
+    observer_bandwidth: float = 40.0
+    disturbance_rate: float = 0.0
+    pressure_disturbance_rate: float = 0.0
+    disturbance_bound: float = 200.0
+    pressure_disturbance_bound: float = 1e7
+    allocation: str = "auto"
+
+    @classmethod
+    def paper(cls, phase_name: str) -> ARCGains:
+        """The paper's C2 gains for ``"LSP"`` (single support) or ``"DSP"`` (double support)."""
+        if phase_name.upper() == "DSP":
+            return cls(K2=320.0, K3=800.0, K4=800.0, observer_bandwidth=320.0)
+        return cls()
+
+
+class AdaptiveRobustLowLevel:
+    """C2 as a low-level controller of :class:`~exo_pin.control.controller.CascadeController`.
+
+    Args:
+        gains: a fixed gain set, or a mapping phase name -> gains (``"default"`` for the rest);
+            default: the paper's gains for double support in DSP and left support elsewhere.
+    """
+
+    name = "C2"
+
+    def __init__(self, gains: ARCGains | Mapping[str, ARCGains] | None = None):
+        if gains is None:
+            gains = {"DSP": ARCGains.paper("DSP"), "default": ARCGains.paper("LSP")}
+        self._gain_table = gains if isinstance(gains, Mapping) else {"default": gains}
+        self._signals: dict[str, np.ndarray] = {}
+
+    def gains_for(self, phase: Phase) -> ARCGains:
+        return self._gain_table.get(phase.name, self._gain_table.get("default", ARCGains()))
+
+    # ------------------------------------------------------------------ set-up
+    def reset(self, context: ControllerContext) -> None:
+        self.exo = context.exo
+        self.params = context.hydraulics
+        self.dt = context.dt
+        m = context.measurement
+        self.phase = None
+        self._v_hat = np.zeros(9) if m.v is None else m.v.copy()
+        self.delta4 = ProjectedEstimate(
+            np.zeros(6), -np.full(6, 1.0), np.full(6, 1.0), np.zeros(6)
+        )  # re-made in _enter_phase with the phase's bounds
+        self._enter_phase(context.phase, m)
+
+    def _enter_phase(self, phase: Phase, m: Measurement) -> None:
+        """(Re)initialise for a phase: observer seeded from the current estimate (bumpless)."""
+        g = self.gains_for(phase)
+        self.phase = phase
+        self.g = g
+        self.ind = np.array(phase.independent)
+        k = self.ind.size
+        self.y = m.q[self.ind].copy()
+        self.w = self._v_hat[self.ind].copy()
+        self.L1, self.L2 = 2.0 * g.observer_bandwidth, g.observer_bandwidth**2
+        self.delta3 = ProjectedEstimate(
+            np.zeros(k),
+            -np.full(k, g.disturbance_bound),
+            np.full(k, g.disturbance_bound),
+            np.full(k, g.disturbance_rate),
+        )
+        self.delta4 = ProjectedEstimate(
+            np.zeros(6),
+            -np.full(6, g.pressure_disturbance_bound),
+            np.full(6, g.pressure_disturbance_bound),
+            np.full(6, g.pressure_disturbance_rate),
+        )
+        self._P_Ld_prev = None
+        self._allocator = _make_allocator(self.exo, phase, self.params, g.allocation)
+
+    # ------------------------------------------------------------------ per sample
+    def command(self, t: float, m: Measurement, desired: DesiredMotion) -> np.ndarray:
+        if m.phase is not self.phase:
+            self._enter_phase(m.phase, m)
+        p, g, dt, ind = self.params, self.g, self.dt, self.ind
+        q = m.q
+        qj = q[3:]
+        red = constrained.reduced_model(self.exo, self.phase, q, self._v_hat)
+        x_L, h = _length_and_arm(p, qj)
+        V1, V2 = _volumes(p, x_L)
+        A1, A2 = p.cap_area, p.rod_side_area
+        P_L = A1 * m.P1 - A2 * m.P2
+        S_j = red.S[3:]  # joint rows of S
+        friction = (S_j.T * (p.viscous_friction * h * h)) @ S_j  # B in reduced coordinates
+        JF = red.J_hm.T @ m.F_hm
+        # -- observer (Eqs. 41-42, implementable form)
+        e = q[ind] - self.y
+        drive = red.B @ (h * P_L) + JF - red.C @ self.w - red.G - friction @ self.w
+        accel = np.linalg.solve(red.M, drive)
+        self.y += dt * (self.w + self.L1 * e)
+        self.w += dt * (accel + self.L2 * e)
+        v_ind = self.w if m.v is None else m.v[ind]
+        self._v_hat = red.S @ v_ind
+        # -- Eq. 39: virtual torque
+        q_d, v_d, a_d = desired.q[ind], desired.v[ind], desired.a[ind]
+        z2 = q[ind] - q_d
+        v_r = v_d - g.K2 * z2
+        a_r = a_d - g.K2 * (v_ind - v_d)
+        z3 = v_ind - v_r
+        self.delta3.update(z3, dt)
+        tau_d = red.M @ a_r + red.C @ v_r + red.G + friction @ v_r - self.delta3.value - JF - g.K3 * z3
+        # -- Eq. 40: allocation
+        P_Ld = self._allocator(red, h, tau_d, q)
+        z4 = P_L - P_Ld
+        Pdot_Ld = np.zeros(6) if self._P_Ld_prev is None else (P_Ld - self._P_Ld_prev) / dt
+        self._P_Ld_prev = P_Ld
+        self.delta4.update(z4, dt)
+        # -- Eq. 43: desired flow; Eq. 45: valve voltage
+        beta = p.bulk_modulus
+        q_v = (A1 * A1 / V1 + A2 * A2 / V2) * h
+        vj = self._v_hat[3:]
+        Q_Ld = (Pdot_Ld + beta * q_v * vj - self.delta4.value - h * (red.B.T @ z3) - g.K4 * z4) / beta
+        opening = Q_Ld >= 0.0
+        dP1 = np.where(opening, p.supply_pressure - m.P1, m.P1 - p.return_pressure)
+        dP2 = np.where(opening, m.P2 - p.return_pressure, p.supply_pressure - m.P2)
+        K_q = p.flow_gain * (A1 / V1 * np.sqrt(np.abs(dP1)) + A2 / V2 * np.sqrt(np.abs(dP2)))  # Eq. 35
+        u = np.clip(Q_Ld / np.maximum(K_q, 1e-12), -p.voltage_limit, p.voltage_limit)  # Eq. 45
+        self._signals = {
+            "velocity_estimate": self._v_hat,
+            "P_L_desired": P_Ld,
+            "tau_virtual_norm": np.array(np.linalg.norm(tau_d)),
+        }
+        return u
+
+    def signals(self) -> Mapping[str, np.ndarray]:
+        return self._signals
+
+
+def _make_allocator(exo, phase: Phase, params, mode: str):
+    """A function (reduced model, h, tau_d, q) -> P_Ld (6,) for the phase."""
+    from . import allocation
+
+    k = len(phase.independent)
+    contacts = {c.frame for c in phase.contacts}
+    double_flat = {"l_sole", "r_sole"} <= contacts
+    if mode == "auto":
+        mode = "square" if k == 6 else ("ratio" if double_flat else "qp")
+    if mode == "square":
+        return lambda red, h, tau_d, q: allocation.allocate_square(red.B, h, tau_d)
+    if mode == "ratio":
+        return lambda red, h, tau_d, q: allocation.allocate_ratio(
+            red.B, h, tau_d, allocation.double_support_ratio_rows(exo, q)
+        )
+    if mode == "qp":
+        qp = allocation.QPAllocator(params, k)
+        if double_flat:
+            return lambda red, h, tau_d, q: (
+                qp.solve(red.B, h, tau_d, ratio_rows=allocation.double_support_ratio_rows(exo, q)).P_Ld
+            )
+        return lambda red, h, tau_d, q: qp.solve(red.B, h, tau_d).P_Ld
+    from ..exceptions import ParameterError
+
+    raise ParameterError(f"allocation: expected 'auto', 'square', 'ratio' or 'qp', got {mode!r}")

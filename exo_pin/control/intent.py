@@ -1,0 +1,219 @@
+"""FARC: high-level human motion intent inference (paper Eqs. 36-38).
+
+For the phase's controlled interaction components (n of them, n = DoF):
+
+    x1 = ∫ F_hm dt,   z1 = x1 - x1d (x1d = 0),
+    x_m = -K_f x1d' + Delta1n + K1 z1 + x_msn,           (Eq. 36, with x1d' = 0)
+    Delta1n' = Proj(Gamma1 z1)                            (Eq. 36, theta_F = [K_theta, Delta1n])
+
+then ``q_m = invkine(x_m)`` (Eq. 37) and a linear differentiator gives the desired motion and
+its first three derivatives.
+
+Meaning: with the interface ``F_hm = K (x_h - x_e)`` (Eq. 28), ``Delta1n`` is the constant part
+of the human's pose, so x_m is the inferred human pose the exoskeleton should follow.
+
+Choices the paper leaves open (DESIGN.md section 7), made here:
+
+- Units of K1 and Gamma1: the paper's error dynamics ``K_f z1' = -K1 z1 + ...`` (Eq. 38)
+  converge at ``K1 / K_f`` (Eq. 49), and it does not state its interface stiffness. We read its
+  K1 values as that rate [rad/s] and apply ``K1 K_f`` (K_f = 1/K, the nominal interface
+  compliance per component), and likewise ``Gamma1 K_f``: the paper's numbers then mean the
+  same loop shape for any stiffness.
+- x_msn = k_s z1 (smooth robust term, a linear gain on top of K1; default 0).
+- Only Delta1n adapts (the paper: "only Delta1n is selected to be adapted"); K_f is nominal.
+- invkine: one Newton iteration per sample (warm-started, more if the residual is large) on
+  the square system [locked contact rows; controlled components] = [held poses; x_m] in all
+  nine coordinates, so the dependent coordinates close at the same time — no closed form
+  is needed, and the same code serves every phase.
+- Differentiator: :class:`~exo_pin.control.differentiator.StateVariableFilter` (4th order)
+  on all nine coordinates of q_m.
+- Phase switches (bumpless): the integral and estimate of a component that stays controlled
+  are kept; a component that becomes controlled starts at x1 = 0 with Delta1n = its current
+  pose, so x_m is continuous.
+
+Default gains are the paper's (§4.1) for FARC with C2; :meth:`FARCGains.paper` gives the C1
+ones.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .. import constrained
+from ..exceptions import ClosureError
+from ..interface import InterfaceParameters, exo_interaction_state, wrap_angle
+from ..phases import Phase
+from .adaptation import ProjectedEstimate
+from .controller import ControllerContext, DesiredMotion, Measurement
+from .differentiator import StateVariableFilter
+
+__all__ = ["FARCGains", "ForceIntentInference"]
+
+_COMPONENTS = ("back", "l_cuff", "r_cuff")
+
+
+@dataclass(frozen=True)
+class FARCGains:
+    """FARC gains per interaction component (9: back, l_cuff, r_cuff x (x, y, theta)).
+
+    Attributes:
+        K1: force-loop rate [rad/s] per component (the paper's K1, see module docstring).
+        gamma: adaptation rate of Delta1n [1/s^2 scaled by K_f] per component.
+        k_s: smooth robust gain added to K1 [rad/s].
+        differentiator_bandwidth: of the 4th-order differentiator [rad/s].
+        delta_bound: |Delta1n - initial pose| bound [m, rad] of the projection for the y and
+            theta components (x: 100 m, the wearer walks).
+    """
+
+    K1: tuple[float, ...] = (8.0,) * 9
+    gamma: tuple[float, ...] = (0.25, 0.25, 4.0, 0.25, 0.25, 0.25, 0.25, 0.25, 0.25)
+    k_s: float = 0.0
+    differentiator_bandwidth: float = 100.0
+    delta_bound: float = 1.0
+
+    @classmethod
+    def paper(cls, phase_name: str, low_level: str) -> FARCGains:
+        """The paper's FARC gains for a phase ("LSP" or "DSP") and low level ("C1" or "C2")."""
+        dsp = phase_name.upper() == "DSP"
+        if low_level.upper() == "C1":
+            if dsp:
+                return cls(K1=(4.0,) * 9, gamma=(1.0, 1.0, 1.0) + (0.2,) * 6)
+            return cls(K1=(4.0,) * 9, gamma=(0.2, 0.2, 2.0, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2))
+        if dsp:
+            return cls(K1=(8.0,) * 9, gamma=(4.0, 15.0, 4.0) + (0.25,) * 6)
+        return cls()
+
+
+class ForceIntentInference:
+    """FARC (Eqs. 36-38) as the high level of a cascade.
+
+    Args:
+        gains: :class:`FARCGains` (or a mapping phase name -> gains, ``"default"`` for the rest).
+        interface: the controller's nominal interface (its stiffness gives K_f = 1/K).
+    """
+
+    name = "FARC"
+
+    def __init__(
+        self,
+        gains: FARCGains | Mapping[str, FARCGains] | None = None,
+        interface: InterfaceParameters | None = None,
+    ):
+        gains = gains or FARCGains()
+        self._gain_table = gains if isinstance(gains, Mapping) else {"default": gains}
+        self.interface = interface or InterfaceParameters()
+        self._signals: dict[str, np.ndarray] = {}
+
+    def gains_for(self, phase: Phase) -> FARCGains:
+        return self._gain_table.get(phase.name, self._gain_table.get("default", FARCGains()))
+
+    def reset(self, context: ControllerContext) -> None:
+        self.exo = context.exo
+        self.dt = context.dt
+        m = context.measurement
+        self.K_f = 1.0 / np.asarray(self.interface.stiffness, dtype=float)  # nominal compliance K_f = K^-1
+        self.x1 = np.zeros(9)
+        pose0 = exo_interaction_state(self.exo, m.q, np.zeros(9)).poses.copy()
+        g = self.gains_for(context.phase)
+        # x may travel far (walking); y and theta stay within delta_bound of the start.
+        span = np.tile([100.0, g.delta_bound, g.delta_bound], 3)
+        self.delta = ProjectedEstimate(pose0, pose0 - span, pose0 + span, np.zeros(9))
+        self.q_m = m.q.copy()
+        self.x_m = pose0.copy()
+        self.filter = StateVariableFilter(9, order=4, bandwidth=g.differentiator_bandwidth, dt=self.dt)
+        self.filter.reset(m.q)
+        self.phase = None
+        self._enter_phase(context.phase, m, dict(context.contact_targets))
+
+    def _enter_phase(
+        self, phase: Phase, m: Measurement, targets: Mapping[str, pin.SE3] | None = None
+    ) -> None:
+        g = self.gains_for(phase)
+        old = set(self.rows.tolist()) if self.phase is not None else set()
+        rows = []
+        for comp in phase.controlled:
+            k = _COMPONENTS.index(comp.frame)
+            rows.extend(3 * k + r for r in comp.rows)
+        self.rows = np.array(rows, dtype=int)
+        pose = exo_interaction_state(self.exo, m.q, np.zeros(9)).poses
+        for r in self.rows:  # newly controlled components start where they are (bumpless)
+            if int(r) not in old:
+                self.x1[r] = 0.0
+                self.delta.theta[r] = pose[r]
+        self.K1 = np.asarray(g.K1, dtype=float)[self.rows] + g.k_s
+        rates = np.zeros(9)
+        rates[self.rows] = np.asarray(g.gamma, dtype=float)[self.rows] * self.K_f[self.rows]
+        self.delta.gains = rates
+        self.phase = phase
+        self.targets = (
+            dict(targets) if targets is not None else constrained.contact_targets(self.exo, phase, m.q)
+        )
+        self._idx = constrained._index(self.exo, phase)
+
+    def desired(self, t: float, m: Measurement) -> DesiredMotion:
+        if m.phase is not self.phase:
+            self._enter_phase(m.phase, m)
+        rows, dt = self.rows, self.dt
+        F = m.F_hm[rows]
+        self.x1[rows] += dt * F  # x1 = ∫ F_hm dt
+        z1 = self.x1[rows]  # x1d = 0
+        step = np.zeros(9)
+        step[rows] = z1
+        self.delta.update(step, dt)  # Delta1n' = Proj(Gamma1 K_f z1)
+        x_m_c = self.delta.value[rows] + self.K1 * self.K_f[rows] * z1  # Eq. 36 (x1d' = 0)
+        self.x_m[rows] = x_m_c
+        self.q_m = self._invkine(x_m_c)  # Eq. 37
+        d = self.filter.update(self.q_m)
+        self._signals = {"x_m": self.x_m, "delta1n": self.delta.value, "force_integral": self.x1}
+        return DesiredMotion(d.value, d.d1, d.d2, d.d3)
+
+    def _invkine(self, x_m_c: np.ndarray, max_iterations: int = 8, tol: float = 1e-10) -> np.ndarray:
+        """q (9,) with the locked contacts at their poses and the controlled components at x_m."""
+        exo, idx, rows = self.exo, self._idx, self.rows
+        model, data = exo.model, exo.data
+        q = self.q_m
+        m = idx.m
+        r = np.empty(m + rows.size)
+        J = np.empty((m + rows.size, 9))
+        hm_ids = idx.hm_ids
+        for _ in range(max_iterations):
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            if m:
+                constrained._residual(exo, idx, self.phase, self.targets, r[:m])
+                J[:m] = constrained._stack_jacobian(exo, idx)
+            Jhm = constrained._interaction_jacobian(exo, idx)[rows]
+            poses = _poses(data, hm_ids)[rows]
+            err = poses - x_m_c
+            err[(rows % 3) == 2] = wrap_angle(err[(rows % 3) == 2])
+            r[m:] = err
+            J[m:] = Jhm
+            if float(np.abs(r).max()) <= tol:
+                return q
+            try:
+                dq = np.linalg.solve(J, -r)
+            except np.linalg.LinAlgError:
+                raise ClosureError(
+                    f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q
+                ) from None
+            q = pin.integrate(model, q, dq)
+        return q
+
+    def signals(self) -> Mapping[str, np.ndarray]:
+        return self._signals
+
+
+def _poses(data, frame_ids: Sequence[int]) -> np.ndarray:
+    """Stacked planar poses (x, y, theta) of frames after updateFramePlacements, shape (3 n,)."""
+    out = np.empty(3 * len(frame_ids))
+    for k, fid in enumerate(frame_ids):
+        M = data.oMf[fid]
+        R, p = M.rotation, M.translation
+        out[3 * k] = p[0]
+        out[3 * k + 1] = p[1]
+        out[3 * k + 2] = np.arctan2(R[1, 0], R[0, 0])
+    return out
