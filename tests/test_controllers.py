@@ -111,3 +111,35 @@ def test_unknown_controller_name():
         exo_pin.UnknownNameError, match="unknown controller 'C3'; expected one of: C1, C2, FARC"
     ):
         build_controller("C3")
+
+
+@pytest.mark.parametrize("phase_name", ["LSP", "DSP"])
+def test_c2_fast_path_matches_reference(exo, hyd, phase_name):
+    """C2's compiled kernels give the same valve voltages as the numpy transcription (1e-9 relative)
+    over 300 samples of a FARC+C2 run with the human attached."""
+    from exo_pin.control.controller import ControllerContext, Measurement
+
+    phase = P.phase_by_name(phase_name)
+    motion = human.HumanMotion.from_paper(exo, phase_name, duration=0.05)
+    plant = sim.Plant(exo, hyd, phase, human=motion)
+    x = sim.static_initial_state(plant, motion.at(0.0).q)
+    L = plant.layout
+    fast, ref = build_controller("FARC+C2"), build_controller("FARC+C2")
+    ref.low.fast = False
+
+    def measure(t, x):
+        F, _ = plant.interaction(t, x[L.q], x[L.v])
+        return Measurement(
+            t, x[L.q].copy(), x[L.P1].copy(), x[L.P2].copy(), F.copy(), phase.foot_switches, phase
+        )
+
+    for c in (fast, ref):
+        c.reset(ControllerContext(exo, hyd, phase, 1e-4, measure(0.0, x), dict(plant.contact_targets)))
+    for k in range(300):
+        t = k * 1e-4
+        m = measure(t, x)
+        u_fast, u_ref = fast.step(t, m).copy(), ref.step(t, m).copy()
+        np.testing.assert_allclose(
+            u_fast, u_ref, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(u_ref).max()), err_msg=f"t={t}"
+        )
+        x = plant.rk4_step(t, x, u_ref, 1e-4)

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import constrained
+from .._kernels.arc import arc_after_allocation, arc_before_allocation
 from ..hydraulics import _length_and_arm, _volumes
 from ..phases import Phase
 from .adaptation import ProjectedEstimate
@@ -95,7 +96,8 @@ class AdaptiveRobustLowLevel:
 
     name = "C2"
 
-    def __init__(self, gains: ARCGains | Mapping[str, ARCGains] | None = None):
+    def __init__(self, gains: ARCGains | Mapping[str, ARCGains] | None = None, *, fast: bool = True):
+        self.fast = fast
         if gains is None:
             gains = {"DSP": ARCGains.paper("DSP"), "default": ARCGains.paper("LSP")}
         self._gain_table = gains if isinstance(gains, Mapping) else {"default": gains}
@@ -146,6 +148,42 @@ class AdaptiveRobustLowLevel:
     def command(self, t: float, m: Measurement, desired: DesiredMotion) -> np.ndarray:
         if m.phase is not self.phase:
             self._enter_phase(m.phase, m)
+        if self.fast:
+            return self._command_fast(m, desired)
+        return self._command_reference(m, desired)
+
+    def _command_fast(self, m: Measurement, desired: DesiredMotion) -> np.ndarray:
+        """Compiled kernels around the allocation; same arithmetic as _command_reference."""
+        p, g, dt, ind = self.params, self.g, self.dt, self.ind
+        q = m.q
+        red = constrained.reduced_model(self.exo, self.phase, q, self._v_hat)
+        use_true = m.v is not None
+        v_true = m.v[ind] if use_true else self.w
+        tau_d, z3, _v_ind, v_full, h, P_L, V1, V2 = arc_before_allocation(
+            red.M, red.C, red.G, red.B, red.J_hm, red.S, q[ind], q[3:], m.P1, m.P2, m.F_hm,
+            desired.q[ind], desired.v[ind], desired.a[ind], self.y, self.w, v_true, use_true,
+            self.delta3.value, g.K2, g.K3, self.L1, self.L2, dt, p._ab2, p._2ab, p._sab,
+            p.pivot_angle_offset, p.direction_sign, p.retracted_length, p.stroke, p.cap_dead_volume,
+            p.rod_dead_volume, p.cap_area, p.rod_side_area, p.viscous_friction,
+        )  # fmt: skip
+        self.delta3.update(z3, dt)
+        self._v_hat = v_full
+        P_Ld = self._allocator(red, h, tau_d, q)
+        have_prev = self._P_Ld_prev is not None
+        prev = self._P_Ld_prev if have_prev else P_Ld
+        delta4 = self.delta4.value.copy()
+        self.delta4.update(P_L - P_Ld, dt)
+        u = arc_after_allocation(
+            P_Ld, prev, have_prev, P_L, z3, red.B, h, V1, V2, v_full, m.P1, m.P2, delta4,
+            g.K4, dt, p.cap_area, p.rod_side_area, p.flow_gain, p.supply_pressure, p.return_pressure,
+            p.bulk_modulus, p.voltage_limit,
+        )  # fmt: skip
+        self._P_Ld_prev = P_Ld
+        self._signals = {"velocity_estimate": v_full, "P_L_desired": P_Ld}
+        return u
+
+    def _command_reference(self, m: Measurement, desired: DesiredMotion) -> np.ndarray:
+        """Plain numpy transcription of Eqs. 39-45 (the reference for the compiled path)."""
         p, g, dt, ind = self.params, self.g, self.dt, self.ind
         q = m.q
         qj = q[3:]
@@ -171,19 +209,20 @@ class AdaptiveRobustLowLevel:
         v_r = v_d - g.K2 * z2
         a_r = a_d - g.K2 * (v_ind - v_d)
         z3 = v_ind - v_r
-        self.delta3.update(z3, dt)
         tau_d = red.M @ a_r + red.C @ v_r + red.G + friction @ v_r - self.delta3.value - JF - g.K3 * z3
+        self.delta3.update(z3, dt)
         # -- Eq. 40: allocation
         P_Ld = self._allocator(red, h, tau_d, q)
         z4 = P_L - P_Ld
         Pdot_Ld = np.zeros(6) if self._P_Ld_prev is None else (P_Ld - self._P_Ld_prev) / dt
         self._P_Ld_prev = P_Ld
+        delta4 = self.delta4.value.copy()
         self.delta4.update(z4, dt)
         # -- Eq. 43: desired flow; Eq. 45: valve voltage
         beta = p.bulk_modulus
         q_v = (A1 * A1 / V1 + A2 * A2 / V2) * h
         vj = self._v_hat[3:]
-        Q_Ld = (Pdot_Ld + beta * q_v * vj - self.delta4.value - h * (red.B.T @ z3) - g.K4 * z4) / beta
+        Q_Ld = (Pdot_Ld + beta * q_v * vj - delta4 - h * (red.B.T @ z3) - g.K4 * z4) / beta
         opening = Q_Ld >= 0.0
         dP1 = np.where(opening, p.supply_pressure - m.P1, m.P1 - p.return_pressure)
         dP2 = np.where(opening, m.P2 - p.return_pressure, p.supply_pressure - m.P2)

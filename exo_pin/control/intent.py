@@ -21,7 +21,8 @@ Choices the paper leaves open (DESIGN.md section 7), made here:
   same loop shape for any stiffness.
 - x_msn = k_s z1 (smooth robust term, a linear gain on top of K1; default 0).
 - Only Delta1n adapts (the paper: "only Delta1n is selected to be adapted"); K_f is nominal.
-- invkine: one Newton iteration per sample (warm-started, more if the residual is large) on
+- invkine: one Newton step per sample (warm-started; more while the residual exceeds 1e-6,
+  after which one step leaves ~1e-12 by quadratic convergence) on
   the square system [locked contact rows; controlled components] = [held poses; x_m] in all
   nine coordinates, so the dependent coordinates close at the same time — no closed form
   is needed, and the same code serves every phase.
@@ -192,15 +193,16 @@ class ForceIntentInference:
             err[(rows % 3) == 2] = wrap_angle(err[(rows % 3) == 2])
             r[m:] = err
             J[m:] = Jhm
-            if float(np.abs(r).max()) <= tol:
+            res = float(np.abs(r).max())
+            if res <= tol:
                 return q
             try:
                 dq = np.linalg.solve(J, -r)
             except np.linalg.LinAlgError:
-                raise ClosureError(
-                    f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q
-                ) from None
+                raise ClosureError(f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q) from None
             q = pin.integrate(model, q, dq)
+            if res <= 1e-6:  # quadratic convergence: the step leaves ~res^2, no need to re-check
+                return q
         return q
 
     def signals(self) -> Mapping[str, np.ndarray]:
