@@ -4,5 +4,6 @@
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh" "[test]"
 cd "$ROOT"
+bash scripts/install_chromium.sh   # Debian's chromium for the meshcat page test (skips cleanly if it cannot)
 "$VENV/bin/ruff" check exo_pin tests benchmarks scripts
 "$PY" -m pytest "$@"

@@ -1,0 +1,406 @@
+"""exo_pin.viz: frames without a server, the self-contained HTML export (content, atomic
+write, no server left behind), live playback, and screenshots of the exported page in
+headless Chromium (marker ``browser``; CI installs Chromium with scripts/install_chromium.sh).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import exo_pin
+from exo_pin import viz
+from exo_pin.human import paper_reference
+from exo_pin.interface import exo_interaction_state
+from exo_pin.model import INTERACTION_FRAMES
+from exo_pin.phases import ALL_PHASES
+from exo_pin.sim import SimulationLog
+
+SEED = 20261213
+DURATION = 1.5  # [s] of motion in the test log
+FPS = 30.0
+SPEED = 0.25  # the browser plays the 1.5 s over 6 s: screenshots at different times stay apart
+#: Flags that render WebGL in headless Chromium here (SwiftShader, software GL).
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--window-size=800,600",
+)
+TOP_ROWS = 40  # overlay line and meshcat's "Open Controls" bar: left out of the pixel checks
+
+
+# ----------------------------------------------------------------------------- helpers
+def meshcat_server_pids() -> set[int]:
+    """Pids of the meshcat servers (``python -m meshcat.servers.zmqserver``) that are live
+    children of this process. Only children: other test runs on the machine may have their own.
+    """
+    me = os.getpid()
+    pids = set()
+    try:
+        import psutil
+    except ImportError:
+        psutil = None
+    if psutil is not None:
+        for child in psutil.Process(me).children(recursive=True):
+            try:
+                cmd = " ".join(child.cmdline())
+                if viz.SERVER_MODULE in cmd and child.status() != psutil.STATUS_ZOMBIE:
+                    pids.add(child.pid)
+            except psutil.Error:
+                continue
+        return pids
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state, ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[:2]
+        except OSError:
+            continue
+        if viz.SERVER_MODULE in cmd and state != "Z" and int(ppid) == me:
+            pids.add(int(entry.name))
+    return pids
+
+
+def describe(pids: set[int]) -> str:
+    """ppid, state and command line of processes, for failure messages."""
+    out = []
+    for pid in sorted(pids):
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            out.append(f"pid {pid} ppid {stat[1]} state {stat[0]}: {cmd.strip()}")
+        except OSError:
+            out.append(f"pid {pid} (gone)")
+    return f"(this is pid {os.getpid()}) " + "; ".join(out)
+
+
+def assert_no_new_servers(before: set[int]) -> None:
+    after = meshcat_server_pids()
+    assert after <= before, f"meshcat servers left running: {describe(after - before)}"
+
+
+def synthetic_log(exo: exo_pin.ExoModel) -> tuple[SimulationLog, np.ndarray]:
+    """1.5 s of the paper's LSP sinusoid for the exoskeleton; the human leads it by 0.15 s.
+
+    Returns the log (t, q, x_h, F_hm = K (x_h - x_e) + seeded noise, phase LSP) and the
+    human's configurations (n, 9) aligned with the log rows.
+    """
+    rng = np.random.default_rng(SEED)
+    t = np.arange(0.0, DURATION + 1e-9, 2e-3)
+    ref = paper_reference("LSP")
+    q = np.array([exo.configuration(j) for j in ref.evaluate(t + 0.5).q])
+    q_h = np.array([exo.configuration(j) for j in ref.evaluate(t + 0.65).q])
+    zero = np.zeros(9)
+    x_h = np.array([exo_interaction_state(exo, qk, zero).poses for qk in q_h])
+    x_e = np.array([exo_interaction_state(exo, qk, zero).poses for qk in q])
+    F = 2000.0 * (x_h - x_e) + rng.normal(0.0, 2.0, x_h.shape)
+    signals = {"t": t, "q": q, "x_h": x_h, "F_hm": F, "phase": np.zeros(len(t), dtype=np.int8)}
+    return SimulationLog(signals, tuple(p.name for p in ALL_PHASES), len(t), {}), q_h
+
+
+@pytest.fixture(scope="module")
+def walk(exo):
+    return synthetic_log(exo)
+
+
+@pytest.fixture(scope="module")
+def exported(exo, walk, tmp_path_factory):
+    """The exported page, with the server pids seen before and after the export."""
+    log, q_h = walk
+    before = meshcat_server_pids()
+    path = tmp_path_factory.mktemp("viz") / "walk.html"
+    out = viz.export_html(log, exo, path, fps=FPS, speed=SPEED, human=q_h)
+    return out, before, meshcat_server_pids()
+
+
+# ----------------------------------------------------------------------------- no server
+def test_import_starts_no_server():
+    before = meshcat_server_pids()
+    code = "import sys, exo_pin.viz; sys.exit('meshcat.servers.zmqserver' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+    assert_no_new_servers(before)
+
+
+def test_frames_match_kinematics(exo, walk):
+    log, q_h = walk
+    before = meshcat_server_pids()
+    frames, layout, static = viz.compute_frames(log, exo, fps=FPS, human=q_h)
+    assert_no_new_servers(before)  # computing frames needs no server
+    m = round(DURATION * FPS) + 1
+    assert frames.n == m
+    np.testing.assert_allclose(frames.t, np.arange(m) / FPS, atol=1e-12)
+    k = m // 2
+    q = log["q"][frames.rows[k]]
+    # the exoskeleton's link boxes sit where Pinocchio puts the geometry
+    foot = frames.transforms[f"{viz.ROOT}/exo/visuals/l_foot_0"][k]
+    offset = np.array([0.075, 0.035, 0.0])  # the l_foot visual's origin in the URDF
+    np.testing.assert_allclose(foot[:3, 3], exo.frame_position_3d(q, "l_foot") + offset, atol=1e-12)
+    # a cylinder rod spans its two pivots (drawn cylinder_offset_z towards the viewer)
+    rod = frames.matrix(layout.cylinder("l_knee", "rod"), k)
+    p0 = exo.frame_position_3d(q, "l_knee_pivot_parent")
+    p1 = exo.frame_position_3d(q, "l_knee_pivot_child")
+    dz = np.array([0.0, 0.0, viz.VizOptions().cylinder_offset_z])
+    np.testing.assert_allclose(rod[:3, 3] + 0.5 * rod[:3, 1], p1 + dz, atol=1e-12)
+    np.testing.assert_allclose(rod[:3, 3] - 0.5 * rod[:3, 1], p0 + dz, atol=1e-12)
+    # a force arrow starts at the exoskeleton's frame and is 1 mm per newton long
+    F = log["F_hm"][frames.rows[k]]
+    for j, name in enumerate(INTERACTION_FRAMES):
+        shaft = frames.matrix(layout.force(name, "shaft"), k)
+        head = frames.matrix(layout.force(name, "head"), k)
+        start = shaft[:3, 3] - 0.5 * shaft[:3, 1]
+        tip = head[:3, 3] + 0.5 * viz._ARROW_HEAD * head[:3, 1]
+        np.testing.assert_allclose(start, exo.frame_position_3d(q, name), atol=1e-6)  # shaft >= 1 um
+        np.testing.assert_allclose(tip - start, [1e-3 * F[3 * j], 1e-3 * F[3 * j + 1], 0.0], atol=1e-6)
+    # the ghost's points are the human poses x_h
+    x_h = log["x_h"][frames.rows[k]]
+    for j, name in enumerate(INTERACTION_FRAMES):
+        np.testing.assert_allclose(
+            frames.transforms[layout.ghost_point(name)][k][:2, 3], x_h[3 * j : 3 * j + 2]
+        )
+    # the skeleton goes through the human's joints
+    bone = frames.matrix(layout.bone(viz.SKELETON_SEGMENTS.index(("l_shank", "l_thigh"))), k)
+    qh = q_h[frames.rows[k]]
+    np.testing.assert_allclose(
+        bone[:3, 3] + 0.5 * bone[:3, 1], exo.frame_position_3d(qh, "l_thigh"), atol=1e-12
+    )
+    # LSP presses the left heel and toe only; the phase text of LSP is shown
+    assert (
+        frames.visible[layout.contact("l_heel")].all() and not frames.visible[layout.contact("r_toe")].any()
+    )
+    assert frames.visible[layout.phase_text(0)].all()
+    # the root turns our y-up world into meshcat's z-up one
+    R = frames.transforms[viz.ROOT][0][:3, :3]
+    np.testing.assert_allclose(R @ [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], atol=1e-15)
+    assert not static["follow"]  # the feet do not travel in LSP
+
+
+def test_follow_and_phase_changes(exo):
+    # a base that moves 0.6 m/s over 3 s with a phase change every 0.5 s
+    t = np.arange(0.0, 3.0, 0.01)
+    joints = exo_pin.joints_from_paper([-2, 0.5, -0.3, 0.3, -0.5, 2])
+    q = np.array([exo.configuration(joints, base=(0.6 * tk, 0.0, 0.0)) for tk in t])
+    phase = ((t // 0.5) % 3).astype(np.int8)
+    log = SimulationLog({"t": t, "q": q, "phase": phase}, ("LSP", "RHS", "DSP"), len(t), {})
+    frames, layout, static = viz.compute_frames(log, exo, fps=10)
+    assert static["follow"] and not layout.ghost_points and not layout.skeleton
+    x_root = -frames.transforms[viz.ROOT][:, 0, 3]  # the scene moves back as the walker advances
+    assert x_root[-1] - x_root[0] > 1.0
+    assert [name for _, name in frames.phase_changes()] == ["LSP", "RHS", "DSP"] * 2
+    # RHS: left sole (heel and toe) and right heel pressed
+    rhs = frames.phase == 1
+    assert (
+        frames.visible[layout.contact("r_heel")][rhs].all()
+        and not frames.visible[layout.contact("r_toe")][rhs].any()
+    )
+
+
+# ----------------------------------------------------------------------------- export
+def test_export_html_holds_the_scene_and_animation(exo, walk, exported):
+    path, _, _ = exported
+    text = path.read_text(encoding="utf-8")
+    size = path.stat().st_size
+    print(f"\nexported HTML: {size / 1e6:.2f} MB for {DURATION} s at {FPS:g} fps")
+    assert size < 3e6
+    assert "<title>exo_pin walk" in text and "exo-pin-overlay" in text and "MeshCat.Viewer" in text
+    commands = viz.decode_static_html(text)
+    objects = {c["path"] for c in commands if c["type"] == "set_object"}
+    for g in exo.visual_model.geometryObjects:
+        assert f"/meshcat/{viz.ROOT}/exo/visuals/{g.name}" in objects
+    assert f"/meshcat/{viz.ROOT}/ground/slab" in objects
+    for joint in exo.joint_names:
+        assert f"/meshcat/{viz.ROOT}/cylinders/{joint}/rod" in objects
+    (anim,) = [c for c in commands if c["type"] == "set_animation"]
+    assert anim["options"]["play"] is True and anim["options"]["repetitions"] > 1000
+    clips = {a["path"]: a["clip"] for a in anim["animations"]}
+    n = round(DURATION * FPS) + 1
+    shank = clips[f"/meshcat/{viz.ROOT}/exo/visuals/l_shank_0"]
+    assert shank["fps"] == pytest.approx(FPS * SPEED)
+    tracks = {tr["name"]: tr for tr in shank["tracks"]}
+    assert set(tracks) == {".position", ".quaternion"}
+    assert len(tracks[".position"]["keys"]) == n
+    positions = np.array([key["value"] for key in tracks[".position"]["keys"]])
+    frames, _, _ = viz.compute_frames(walk[0], exo, fps=FPS)
+    expected = frames.transforms[f"{viz.ROOT}/exo/visuals/l_shank_0"][:, :3, 3]
+    np.testing.assert_allclose(positions, expected, atol=1e-6)  # single-precision floats
+    rod = {tr["name"] for tr in clips[f"/meshcat/{viz.ROOT}/cylinders/l_knee/rod"]["tracks"]}
+    assert ".scale" in rod  # the rods change length
+
+
+def test_export_leaves_no_server_running(exported):
+    _, before, after = exported
+    assert after <= before, f"meshcat servers left running: {describe(after - before)}"
+
+
+def test_viewer_close_reaps_its_server(exo, walk):
+    with viz.WalkViewer(exo) as viewer:
+        proc = viewer.server_process
+        assert proc is not None and proc.poll() is None
+        assert viewer.url.startswith("http://")
+    assert proc.returncode is not None
+    assert proc.pid not in meshcat_server_pids()
+    viewer.close()  # idempotent
+
+
+def test_failed_export_leaves_no_partial_file(exo, walk, tmp_path, monkeypatch):
+    log, _ = walk
+    target = tmp_path / "walk.html"
+    before = meshcat_server_pids()
+
+    def refuse(src, dst):
+        raise OSError("disk full (simulated)")
+
+    with monkeypatch.context() as m:
+        m.setattr(viz.os, "replace", refuse)
+        with pytest.raises(OSError, match="simulated"):
+            viz.export_html(log, exo, target, fps=10)
+    assert list(tmp_path.iterdir()) == []  # neither the page nor its temporary file
+    # a failure while the server assembles the page keeps an older page as it was
+    target.write_text("old page")
+
+    def broken(self):
+        raise viz.ViewerError("no scene (simulated)")
+
+    with monkeypatch.context() as m:
+        m.setattr(viz.WalkViewer, "static_html", broken)
+        with pytest.raises(viz.ViewerError, match="simulated"):
+            viz.export_html(log, exo, target, fps=10)
+    assert target.read_text() == "old page"
+    assert [p.name for p in tmp_path.iterdir()] == ["walk.html"]
+    assert_no_new_servers(before)
+
+
+def test_export_lowers_fps_to_fit_the_budget(exo, walk, tmp_path):
+    log, _ = walk
+    with pytest.warns(UserWarning, match="fps"):
+        out = viz.export_html(log, exo, tmp_path / "small.html", fps=200, max_mb=1.0, overlay=False)
+    assert out.stat().st_size < 1.0e6
+
+
+def test_main_exports_a_saved_log(exo, walk, tmp_path, capsys):
+    log, _ = walk
+    npz = log.save_npz(tmp_path / "log.npz")
+    assert viz.main([str(npz), "--html", str(tmp_path / "out.html"), "--fps", "10"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    assert (tmp_path / "out.html").stat().st_size > 500_000
+    assert viz.main([str(tmp_path / "missing.npz"), "--html", str(tmp_path / "x.html")]) == 1
+
+
+# ----------------------------------------------------------------------------- live
+def test_live_playback_paces_frames_and_stops_its_server(exo, walk):
+    log, _ = walk
+    before = meshcat_server_pids()
+    shown = []
+    with viz.WalkViewer(exo) as viewer:
+        frames = viewer.load(log, fps=10)
+        start = time.perf_counter()
+        viewer.play(speed=2.0, on_frame=shown.append)
+        wall = time.perf_counter() - start
+        proc = viewer.server_process
+    assert shown[0] == 0 and shown[-1] == frames.n - 1 and np.all(np.diff(shown) > 0)
+    assert len(shown) >= frames.n // 2  # a late frame is dropped, not queued
+    assert wall >= 0.9 * DURATION / 2.0  # real time / speed
+    assert proc.returncode is not None
+    assert_no_new_servers(before)
+    lines = []
+    viz.show_live(log, exo, speed=20.0, wait_for_browser=False, print_fn=lines.append)
+    assert any("http://127.0.0.1" in line for line in lines)
+    assert_no_new_servers(before)
+
+
+# ----------------------------------------------------------------------------- browser
+def find_chromium() -> str | None:
+    for name in ("/usr/bin/chromium", "chromium", "chromium-browser"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+@pytest.fixture(scope="module")
+def chromium(tmp_path_factory):
+    path = find_chromium()
+    if path is None:
+        pytest.skip(
+            "Chromium not found (/usr/bin/chromium or chromium on PATH); run scripts/install_chromium.sh"
+        )
+    return path, tmp_path_factory.mktemp("chromium")
+
+
+def screenshot(chromium, url: str, budget_ms: int, name: str) -> np.ndarray:
+    """RGB screenshot (600, 800, 3) of ``url`` after ``budget_ms`` of virtual time."""
+    from PIL import Image
+
+    exe, tmp = chromium
+    png = tmp / f"{name}.png"
+    profile = tmp / f"profile-{name}"
+    cmd = [
+        exe,
+        *CHROMIUM_FLAGS,
+        f"--user-data-dir={profile}",
+        f"--virtual-time-budget={budget_ms}",
+        f"--screenshot={png}",
+        url,
+    ]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    assert res.returncode == 0 and png.is_file(), f"chromium failed ({res.returncode}): {res.stderr[-2000:]}"
+    return np.asarray(Image.open(png).convert("RGB"), dtype=int)
+
+
+@pytest.fixture(scope="module")
+def webgl(chromium):
+    """Skip (with the reason) when headless Chromium cannot render WebGL on this machine."""
+    page = chromium[1] / "webgl_probe.html"
+    page.write_text(
+        "<html><body style='margin:0;background:#00f'><canvas id=c width=800 height=600></canvas><script>"
+        "var gl=document.getElementById('c').getContext('webgl');"
+        "if(gl){gl.clearColor(1,0,0,1);gl.clear(gl.COLOR_BUFFER_BIT);}"
+        "</script></body></html>"
+    )
+    img = screenshot(chromium, page.as_uri(), 500, "webgl_probe")
+    red = (img[..., 0] > 200) & (img[..., 1] < 60) & (img[..., 2] < 60)
+    if red.mean() < 0.5:
+        pytest.skip(
+            "headless Chromium renders no WebGL here: a canvas cleared to red by WebGL came out "
+            f"{img[300, 400].tolist()} with flags {' '.join(CHROMIUM_FLAGS)}"
+        )
+    return chromium
+
+
+@pytest.mark.browser
+def test_exported_page_draws_and_moves_in_chromium(webgl, exported):
+    path = exported[0]
+    early = screenshot(webgl, path.as_uri(), 300, "early")
+    late = screenshot(webgl, path.as_uri(), 2500, "late")
+    if os.environ.get("EXO_PIN_VIZ_SCREENSHOT"):
+        shutil.copy(webgl[1] / "late.png", os.environ["EXO_PIN_VIZ_SCREENSHOT"])
+    assert early.shape == late.shape == (600, 800, 3)
+    for img in (early, late):
+        body = img[TOP_ROWS:]
+        corner = img[-1, -1]
+        drawn = (np.abs(body - corner).sum(axis=-1) > 30).mean()
+        r, g, b = body[..., 0], body[..., 1], body[..., 2]
+        blue = ((b > 150) & (b > r + 60)).mean()  # the leg tubes (URDF colour 0.25 0.45 0.85)
+        orange = ((r > 200) & (g > 80) & (g < 190) & (b < 90)).mean()  # the human ghost
+        print(f"\nnon-background {drawn:.3f}, leg-blue {blue:.4f}, ghost-orange {orange:.4f}")
+        assert drawn > 0.01, "the page looks blank"
+        assert blue > 0.002, "no exoskeleton legs on the page"
+        assert orange > 0.0005, "no human ghost on the page"
+    changed = int((np.abs(early[TOP_ROWS:] - late[TOP_ROWS:]).sum(axis=-1) > 30).sum())
+    print(f"pixels changed between the two screenshots: {changed}")
+    assert changed > 500, "the animation does not move"
