@@ -1,12 +1,20 @@
 """The ``exo-pin`` command line.
 
-Exit codes: 0 done, 2 bad input (one-line message, no traceback), 1 a run failed.
+    exo-pin info [--urdf FILE]
+    exo-pin list [--dir DIR]
+    exo-pin run SCENARIO [--controller NAME] [--set KEY=VALUE ...] [--out DIR]
+    exo-pin reproduce [--out DIR] [--quick] [--jobs N]
+
+Exit codes: 0 done, 2 bad input (one-line message ``exo-pin: error: ...``, no traceback),
+1 a run failed (its error on one line; the other runs still complete and are written).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -33,35 +41,197 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_list(args: argparse.Namespace) -> int:
+    from .scenarios import available_scenarios, load_scenario
+
+    found = available_scenarios(args.dir)
+    if not found:
+        print(
+            f"exo-pin: error: no scenario files (*.toml) in {args.dir or 'the packaged scenarios'}",
+            file=sys.stderr,
+        )
+        return 2
+    width = max(len(name) for name in found)
+    status = 0
+    for name, path in found.items():
+        try:
+            s = load_scenario(path)
+        except ExoPinError as err:
+            print(f"{name:<{width}}  INVALID: {err}")
+            status = 2
+            continue
+        print(
+            f"{name:<{width}}  {s.phase} {s.task:<11} {', '.join(s.controllers):<17} {s.duration_s:g} s  {s.description}"
+        )
+    return status
+
+
+def _load(args: argparse.Namespace):
+    from .scenarios import find_scenario, load_scenario
+
+    overrides = list(args.set or [])
+    if args.controller:
+        overrides.append("controllers=[" + ", ".join(f'"{c}"' for c in args.controller) + "]")
+    return load_scenario(find_scenario(args.scenario), overrides)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .experiments import run_scenario
+
+    scenario = _load(args)
+    out = Path(args.out) if args.out else Path("out") / scenario.name
+    result = run_scenario(scenario, out, progress=None if args.progress else False, echo=_echo)
+    for rec in result.records:
+        if rec.failed:
+            print(f"exo-pin: run {scenario.name} {rec.controller} failed: {rec.error}", file=sys.stderr)
+    if result.figure_error:
+        print(f"exo-pin: {scenario.name}: {result.figure_error}", file=sys.stderr)
+    print(f"wrote {result.metrics_path}" + (f" and {result.figure_path}" if result.figure_path else ""))
+    return 1 if result.failed else 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .experiments import reproduce
+
+    out = Path(args.out) if args.out else Path("out") / ("reproduce-quick" if args.quick else "reproduce")
+    result = reproduce(out, quick=args.quick, jobs=args.jobs, progress=args.progress)
+    for rec in result.records:
+        if rec.failed:
+            print(f"exo-pin: run {rec.scenario} {rec.controller} failed: {rec.error}", file=sys.stderr)
+    for name, err in result.figure_errors.items():
+        print(f"exo-pin: figure of {name} failed: {err}", file=sys.stderr)
+    print(
+        f"wrote {result.metrics_path}, {result.report_path} and {len(result.figures)} figures "
+        f"in {result.wall_time_s:.0f} s"
+    )
+    return 1 if result.failed else 0
+
+
+def _echo(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``exo-pin run: error: ...`` (exit 2), usage on --help only."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="exo-pin",
         description="Walking hydraulic lower-limb exoskeleton: multiphase dynamics and force control.",
+        epilog="Exit codes: 0 done, 2 bad input, 1 a run failed (the other runs still complete).",
     )
     parser.add_argument("--version", action="version", version=f"exo-pin {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     info = sub.add_parser("info", help="summarise the exoskeleton model", description="Summarise the model.")
     info.add_argument("--urdf", default=None, help="URDF file (default: the packaged exoskeleton)")
     info.set_defaults(func=_cmd_info)
+
+    lst = sub.add_parser(
+        "list",
+        help="list the available scenarios",
+        description="List the scenario files, one line each: name, phase, task, controllers, duration, description.",
+    )
+    lst.add_argument(
+        "--dir", default=None, help="folder of scenario files (default: the packaged scenarios/)"
+    )
+    lst.set_defaults(func=_cmd_list)
+
+    run = sub.add_parser(
+        "run",
+        help="run one scenario",
+        description="Run every controller of a scenario; write log_<controller>.npz, metrics.json and "
+        "the figure (PNG) into DIR.",
+        epilog="Examples: exo-pin run set2_lsp --set duration_s=2 --out out/try;  "
+        "exo-pin run my_scenario.toml --controller FARC+C2 --set interface.damping_translational_Ns_per_m=50",
+    )
+    run.add_argument(
+        "scenario", metavar="SCENARIO", help="a scenario name (see `exo-pin list`) or a .toml path"
+    )
+    run.add_argument(
+        "--controller",
+        action="append",
+        metavar="NAME",
+        help="run only this controller (repeatable); one of C1, C2 (tracking), FARC+C1, FARC+C2 (interaction)",
+    )
+    run.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a scenario key, dotted for tables (repeatable), e.g. duration_s=2 or "
+        "interface.damping_translational_Ns_per_m=50; validated like the file",
+    )
+    run.add_argument("--out", metavar="DIR", default=None, help="output folder (default: out/<scenario>)")
+    run.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    run.set_defaults(func=_cmd_run)
+
+    rep = sub.add_parser(
+        "reproduce",
+        help="run the paper's Sets 1-4 and write metrics.json, the figures and report.md",
+        description="Run Sets 1-4 for LSP and DSP: C1 vs C2 (Set 1), FARC+C1 vs FARC+C2 (Sets 2-4); 16 runs in "
+        "a process pool. Writes DIR/metrics.json, DIR/fig5_set1_lsp.png ... fig12_set4_dsp.png, DIR/report.md "
+        "and the logs in DIR/logs/.",
+    )
+    rep.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="output folder (default: out/reproduce or out/reproduce-quick)",
+    )
+    rep.add_argument(
+        "--quick", action="store_true", help="1 s runs, steady window from 0.5 s (instead of 8 s from 4 s)"
+    )
+    rep.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help=f"worker processes (default: the number of CPUs, {os.cpu_count()} here)",
+    )
+    rep.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    rep.set_defaults(func=_cmd_reproduce)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit_:  # --help, --version, or a usage error (already printed)
+        return int(exit_.code or 0) if not isinstance(exit_.code, str) else 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
     try:
         return args.func(args)
     except ExoPinError as err:
-        print(f"exo-pin: error: {err}", file=sys.stderr)
+        print(f"exo-pin: error: {_one_line(err)}", file=sys.stderr)
         return 2 if isinstance(err, (ValueError, KeyError, FileNotFoundError)) else 1
     except BrokenPipeError:  # e.g. piped into `head`
         return 0
+    except OSError as err:  # an output folder that cannot be written, a full disk
+        print(f"exo-pin: error: {_one_line(err)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("exo-pin: interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split())
 
 
 if __name__ == "__main__":

@@ -1,0 +1,540 @@
+"""Running scenarios: one controller (:func:`run_controller`), every controller of a scenario
+(:func:`run_scenario`, ``exo-pin run``) and the paper's Sets 1-4 (:func:`reproduce`,
+``exo-pin reproduce``).
+
+A failed run (a :class:`~exo_pin.sim.SimulationError`: pressure fault, divergence, drift)
+does not stop the others: its :class:`RunRecord` carries the error on one line, the log so
+far and metrics over what exists (NaN, ``null`` in JSON, where nothing does).
+
+``reproduce`` runs its 16 runs (4 Sets x LSP, DSP x 2 controllers) in a process pool
+(``jobs`` workers, spawned, each building its own models), writes every log to
+``DIR/logs/<scenario>_<controller>.npz`` as it finishes, then ``DIR/metrics.json`` (shape:
+:func:`exo_pin.metrics.validate_reproduce_metrics`), the figures (:mod:`exo_pin.plots`) and
+``DIR/report.md`` (:mod:`exo_pin.report`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import metrics as _metrics
+from .scenarios import Scenario, build_human_motion, build_run, load_scenario
+
+__all__ = [
+    "QUICK_DURATION_S",
+    "QUICK_STEADY_FROM_S",
+    "ReproduceResult",
+    "RunRecord",
+    "ScenarioResult",
+    "controller_slug",
+    "paper_scenarios",
+    "reproduce",
+    "run_controller",
+    "run_scenario",
+]
+
+#: ``reproduce --quick``: simulated time and start of the steady window [s].
+QUICK_DURATION_S = 1.0
+QUICK_STEADY_FROM_S = 0.5
+#: The shipped scenario files of the paper's Sets: (set, phase) -> file stem.
+PAPER_SCENARIOS: dict[tuple[int, str], str] = {
+    (k, phase): f"set{k}_{phase.lower()}" for k in (1, 2, 3, 4) for phase in ("LSP", "DSP")
+}
+
+
+def controller_slug(name: str) -> str:
+    """A file-name form of a controller name: ``"FARC+C1"`` -> ``"FARC_C1"``."""
+    return name.replace("+", "_")
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+@dataclass
+class RunRecord:
+    """The outcome of one controller on one scenario.
+
+    Attributes:
+        scenario: the scenario's name. paper_set, phase, task: from the scenario.
+        controller: the controller's name.
+        metrics: M1 (tracking) or M2 (interaction), see :mod:`exo_pin.metrics`.
+        wall_time_s: wall time of the simulation [s]. setup_time_s: of building it [s].
+        simulated_s: simulated time reached [s].
+        error: the failure on one line, or None.
+        failed_at_s: when it failed [s], or None.
+        log_path: where the log (npz) was written, or None.
+        min_knee_flexion_rad: the smallest knee flexion of the human motion [rad].
+        setup: interface, payload and damping used (plain data).
+        diagnostics: for a failed run, what it was doing before it stopped
+            (:func:`exo_pin.metrics.failure_diagnostics`).
+        log: the log itself (in-process runs only; not sent back by the pool's workers).
+    """
+
+    scenario: str
+    paper_set: int | None
+    phase: str
+    task: str
+    controller: str
+    metrics: dict[str, Any]
+    wall_time_s: float
+    setup_time_s: float = 0.0
+    simulated_s: float = 0.0
+    error: str | None = None
+    failed_at_s: float | None = None
+    log_path: Path | None = None
+    min_knee_flexion_rad: float | None = None
+    setup: dict[str, Any] = field(default_factory=dict)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    log: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
+
+    def to_json(self, relative_to: Path | None = None) -> dict[str, Any]:
+        """The metrics plus the run's facts (wall time, setup, error), for metrics.json."""
+        out: dict[str, Any] = dict(self.metrics)
+        log_path = self.log_path
+        if log_path is not None and relative_to is not None:
+            try:
+                log_path = log_path.relative_to(relative_to)
+            except ValueError:
+                pass
+        out.update(
+            {
+                "wall_time_s": self.wall_time_s,
+                "setup_time_s": self.setup_time_s,
+                "simulated_s": self.simulated_s,
+                "min_knee_flexion_rad": self.min_knee_flexion_rad,
+                "log": str(log_path) if log_path is not None else None,
+                **self.setup,
+            }
+        )
+        if self.error is not None:
+            out["error"] = self.error
+            out["failed_at_s"] = self.failed_at_s
+            out["diagnostics"] = self.diagnostics
+        return _metrics.jsonable(out)
+
+
+def _setup_facts(scenario: Scenario) -> dict[str, Any]:
+    i, p = scenario.interface, scenario.payload
+    return {
+        "interface": None if i is None else dataclasses.asdict(i),
+        "interface_damping": None
+        if i is None
+        else {
+            "translational_Ns_per_m": i.damping_translational_Ns_per_m,
+            "rotational_Nms_per_rad": i.damping_rotational_Nms_per_rad,
+        },
+        "payload": None if p is None else {**dataclasses.asdict(p), "com_m": list(p.com_m)},
+    }
+
+
+def run_controller(
+    scenario: Scenario,
+    controller: str,
+    *,
+    exo=None,
+    hydraulics=None,
+    motion=None,
+    log_path: str | Path | None = None,
+    progress: bool | None = False,
+) -> RunRecord:
+    """Simulate one controller of a scenario and measure it.
+
+    Args:
+        scenario: the scenario. controller: one of its task's controllers.
+        exo, hydraulics, motion: nominal models and the human motion (built when None).
+        log_path: where to write the log (npz); the log so far on a failure.
+        progress: the simulator's progress bar (None: when the run takes over 2 s).
+    Returns:
+        The :class:`RunRecord`; a simulation failure is recorded in it, not raised.
+    Raises:
+        ExoPinError: bad input while building the run (unreachable stance, bad controller).
+    """
+    from . import sim
+
+    t0 = time.perf_counter()
+    setup = build_run(scenario, controller, exo=exo, hydraulics=hydraulics, motion=motion, progress=progress)
+    setup_time = time.perf_counter() - t0
+    error, failed_at = None, None
+    t1 = time.perf_counter()
+    try:
+        result = sim.simulate(
+            setup.plant, setup.controller, setup.x0, setup.options, controller_exo=setup.controller_exo
+        )
+        log = result.log
+    except sim.SimulationError as err:
+        log, error, failed_at = err.log, _one_line(str(err)), float(err.t)
+    wall = time.perf_counter() - t1
+    saved = None
+    if log is not None and log.n > 0 and log_path is not None:
+        log.meta["scenario"] = scenario.name
+        log.meta["steady_from_s"] = scenario.steady_start_s
+        if error is not None:
+            log.meta["error"] = error
+        saved = log.save_npz(log_path)
+    simulated = float(log["t"][-1]) if log is not None and log.n > 0 else 0.0
+    return RunRecord(
+        scenario=scenario.name,
+        paper_set=scenario.paper_set,
+        phase=scenario.phase,
+        task=scenario.task,
+        controller=controller,
+        metrics=_metrics.run_metrics(scenario.task, scenario.phase, log, scenario.steady_start_s),
+        wall_time_s=wall,
+        setup_time_s=setup_time,
+        simulated_s=simulated,
+        error=error,
+        failed_at_s=failed_at,
+        log_path=saved,
+        min_knee_flexion_rad=float(setup.motion.min_knee_flexion_rad),
+        setup=_setup_facts(scenario),
+        diagnostics=_metrics.failure_diagnostics(scenario.task, log) if error is not None else {},
+        log=log,
+    )
+
+
+# ----------------------------------------------------------------------------- one scenario
+@dataclass
+class ScenarioResult:
+    """The outcome of ``exo-pin run``: the records, metrics.json's path and the figure's."""
+
+    scenario: Scenario
+    records: list[RunRecord]
+    metrics_path: Path
+    figure_path: Path | None
+    figure_error: str | None = None
+
+    @property
+    def failed(self) -> bool:
+        return any(r.failed for r in self.records) or self.figure_error is not None
+
+
+def _meta(scenario_like: Scenario, **extra) -> dict[str, Any]:
+    from . import __version__
+    from .control.presets import gains_summary
+
+    return {
+        "duration_s": scenario_like.duration_s,
+        "dt_s": scenario_like.dt_s,
+        "steady_from_s": scenario_like.steady_start_s,
+        "log_every": scenario_like.log_every,
+        "gains": gains_summary(),
+        "chatter_cutoff_hz": _metrics.CHATTER_CUTOFF_HZ,
+        "exo_pin_version": __version__,
+        **extra,
+    }
+
+
+def run_scenario(
+    scenario: Scenario,
+    out_dir: str | Path,
+    *,
+    progress: bool | None = None,
+    echo: Callable[[str], None] | None = None,
+) -> ScenarioResult:
+    """Run every controller of a scenario (one after the other) and write into ``out_dir``:
+    ``log_<controller>.npz`` per controller, ``metrics.json`` and the figure (PNG).
+
+    Args:
+        scenario: the scenario.
+        out_dir: output folder (created).
+        progress: the simulator's progress bar (None: when a run takes over 2 s).
+        echo: where to print one status line per step (None: silent).
+    Raises:
+        ExoPinError: bad input while building a run (nothing is simulated then).
+    """
+    from . import plots
+    from .hydraulics import HydraulicParameters
+    from .model import ExoModel
+    from .sim import atomic_write_text
+
+    say = echo or (lambda _msg: None)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    exo, hyd = ExoModel.from_urdf(), HydraulicParameters.from_toml()
+    motion = build_human_motion(scenario, exo)
+    knee = motion.min_knee_flexion_rad
+    say(
+        f"{scenario.name}: {scenario.phase}, human motion reachable over {scenario.duration_s:g} s; "
+        f"smallest knee flexion {math.degrees(knee):.1f} deg ({knee:.3f} rad)"
+    )
+    records = []
+    for name in scenario.controllers:
+        say(f"{scenario.name} {name}: simulating {scenario.duration_s:g} s")
+        rec = run_controller(
+            scenario,
+            name,
+            exo=exo,
+            hydraulics=hyd,
+            motion=motion,
+            log_path=out_dir / f"log_{controller_slug(name)}.npz",
+            progress=progress,
+        )
+        records.append(rec)
+        if rec.failed:
+            say(f"{scenario.name} {name}: FAILED: {rec.error}")
+        else:
+            say(f"{scenario.name} {name}: done in {rec.wall_time_s:.1f} s wall")
+    doc = {
+        "meta": _meta(scenario, scenario=scenario.summary(), min_knee_flexion_rad=knee),
+        "runs": {r.controller: r.to_json(out_dir) for r in records},
+    }
+    metrics_path = atomic_write_text(out_dir / "metrics.json", json.dumps(_metrics.jsonable(doc), indent=2))
+    fig_path, fig_error = None, None
+    try:
+        fig_name, fig = plots.scenario_figure(
+            scenario,
+            {r.controller: r.log for r in records},
+            {r.controller: r.error for r in records if r.error},
+        )
+        fig_path = plots.save_figure(fig, out_dir / fig_name)
+    except Exception as err:  # a plotting problem must not lose the runs
+        fig_error = _one_line(f"figure: {type(err).__name__}: {err}")
+        say(f"{scenario.name}: {fig_error}")
+    return ScenarioResult(scenario, records, metrics_path, fig_path, fig_error)
+
+
+# ----------------------------------------------------------------------------- reproduce
+def paper_scenarios(
+    quick: bool = False, directory: str | Path | None = None
+) -> dict[tuple[int, str], Scenario]:
+    """The shipped scenarios of the paper's Sets, (set, phase) -> Scenario; with ``quick``,
+    shortened to :data:`QUICK_DURATION_S` with the steady window from :data:`QUICK_STEADY_FROM_S`.
+
+    Raises:
+        FileMissingError, ScenarioError: a missing or invalid scenario file.
+    """
+    from .resources import scenarios_dir
+
+    directory = Path(directory) if directory is not None else scenarios_dir()
+    out = {}
+    for key, stem in PAPER_SCENARIOS.items():
+        s = load_scenario(directory / f"{stem}.toml")
+        out[key] = s.with_times(QUICK_DURATION_S, QUICK_STEADY_FROM_S) if quick else s
+    return out
+
+
+def _reproduce_worker(scenario: Scenario, controller: str, log_path: Path) -> RunRecord:
+    """One run in a pool worker: builds its own models; every error is recorded, never raised."""
+    t0 = time.perf_counter()
+    try:
+        rec = run_controller(scenario, controller, log_path=log_path, progress=False)
+    except Exception as err:  # bad input or a bug: record it, the other runs go on
+        return RunRecord(
+            scenario=scenario.name,
+            paper_set=scenario.paper_set,
+            phase=scenario.phase,
+            task=scenario.task,
+            controller=controller,
+            metrics=_metrics.empty_metrics(scenario.task, scenario.phase),
+            wall_time_s=time.perf_counter() - t0,
+            error=_one_line(f"{type(err).__name__}: {err}"),
+            failed_at_s=0.0,
+            setup=_setup_facts(scenario),
+        )
+    rec.log = None  # the parent reads the npz; do not pickle the log back
+    return rec
+
+
+@dataclass
+class ReproduceResult:
+    """The outcome of ``exo-pin reproduce``."""
+
+    doc: dict[str, Any]
+    records: list[RunRecord]
+    metrics_path: Path
+    report_path: Path
+    figures: dict[str, Path]
+    figure_errors: dict[str, str]
+    wall_time_s: float
+
+    @property
+    def failed(self) -> bool:
+        return any(r.failed for r in self.records) or bool(self.figure_errors)
+
+
+DEVIATIONS: tuple[str, ...] = (
+    "Interface stiffness 1e3 N/m translational and 50 N m/rad rotational for every Set, instead of "
+    "DESIGN.md's assumed 1e4 N/m and 500 N m/rad: with 1e4 N/m the PID-based FARC+C1 runs end in "
+    "chamber-pressure faults within 0.3 s (the interaction force is about K times the tracking lag and "
+    "exceeds the knee cylinders' capacity).",
+    "C1 gains: the paper's K_p and K_I, but K_d = 0 and V_f = 1.5 V s/rad instead of K_d = 15-30 and "
+    "V_f = 0.1: with the paper's K_d our lightly damped hydraulic mode (~9 Hz) is destabilised and the "
+    "pressures leave their range within 0.05 s (exo_pin.control.presets).",
+    "FARC force-loop rate K1 = 20 rad/s over C1 and 200 rad/s over C2 instead of the paper's 4 and 8 "
+    "(read as K1/K_f); with the paper's rates the forces grow past the knee cylinders' capacity "
+    "(exo_pin.control.presets). Differentiator bandwidth 300 rad/s (C1) and 1500 rad/s (C2).",
+    "Set 3: the 2.72 kg mass sits at mid-shank, 0.2 m below the right knee (the paper does not say "
+    "where); plant only, the controller keeps the nominal model.",
+    "Set 4: B_hm = 100 N s/m translational and 5 N m s/rad rotational (the paper gives no value); "
+    "plant only, the controller's nominal interface has no damping.",
+    "Durations: 8 s (two periods of the paper's 4 s sinusoids), metrics over the steady window from "
+    "4 s; --quick: 1 s, window from 0.5 s. Plant step and controller period 1e-4 s, logs at 1 kHz.",
+    "DSP stance: left sole at (0, 0, 0), right sole at (0.10, 0, 0) (DESIGN.md section 9).",
+    "Chattering index: RMS above 20 Hz of the steady window (mean and end-to-end line removed, FFT "
+    "high-pass), see exo_pin.metrics.",
+)
+
+
+def reproduce(
+    out_dir: str | Path,
+    *,
+    quick: bool = False,
+    jobs: int | None = None,
+    progress: bool = True,
+    echo: Callable[[str], None] | None = None,
+    scenario_dir: str | Path | None = None,
+    pairs: Sequence[tuple[int, str]] | None = None,
+) -> ReproduceResult:
+    """Run the paper's Sets 1-4 (LSP and DSP, both controllers each) and write the results.
+
+    Args:
+        out_dir: output folder: metrics.json, figN_setK_phase.png, report.md, logs/.
+        quick: 1 s runs with the steady window from 0.5 s instead of 8 s from 4 s.
+        jobs: worker processes (default: the number of CPUs); 1 runs in this process.
+        progress: a progress bar over the runs ("reproduce 5/16").
+        echo: where to print one line per finished run (None: through the progress bar).
+        scenario_dir: where the set*_*.toml files are (default the packaged ones).
+        pairs: only these (set, phase) pairs (for tests); the document then lacks the others.
+    Raises:
+        FileMissingError, ScenarioError: a scenario file is missing or invalid (nothing runs).
+    """
+    from tqdm import tqdm
+
+    from . import plots, report
+    from .sim import atomic_write_text
+
+    wall0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    log_dir = out_dir / "logs"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    scenarios = paper_scenarios(quick, scenario_dir)
+    if pairs is not None:
+        scenarios = {k: v for k, v in scenarios.items() if k in set(pairs)}
+    tasks = [
+        (s, c, log_dir / f"{s.name}_{controller_slug(c)}.npz")
+        for s in scenarios.values()
+        for c in s.controllers
+    ]
+    jobs = max(1, int(jobs if jobs is not None else (os.cpu_count() or 1)))
+    bar = tqdm(total=len(tasks), desc="reproduce", unit="run", disable=not progress, dynamic_ncols=True)
+    say = echo or (lambda msg: bar.write(msg, file=sys.stderr))
+
+    def report_done(rec: RunRecord) -> None:
+        if rec.failed:
+            say(f"{rec.scenario} {rec.controller}: FAILED: {rec.error}")
+        else:
+            say(
+                f"{rec.scenario} {rec.controller}: done, {rec.wall_time_s:.0f} s wall, smallest knee "
+                f"flexion {math.degrees(rec.min_knee_flexion_rad or math.nan):.1f} deg"
+            )
+        bar.update(1)
+
+    records: list[RunRecord] = []
+    try:
+        if jobs == 1:
+            for task in tasks:
+                rec = _reproduce_worker(*task)
+                records.append(rec)
+                report_done(rec)
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+                futures = {pool.submit(_reproduce_worker, *task): task for task in tasks}
+                try:
+                    for fut in as_completed(futures):
+                        try:
+                            rec = fut.result()
+                        except Exception as err:  # a worker died (e.g. killed): record it
+                            s, c, _ = futures[fut]
+                            rec = RunRecord(
+                                s.name, s.paper_set, s.phase, s.task, c,
+                                _metrics.empty_metrics(s.task, s.phase), 0.0,
+                                error=_one_line(f"worker failed: {type(err).__name__}: {err}"),
+                                failed_at_s=0.0, setup=_setup_facts(s),
+                            )  # fmt: skip
+                        records.append(rec)
+                        report_done(rec)
+                except BaseException:
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
+    finally:
+        bar.close()
+    runs_wall = time.perf_counter() - wall0
+
+    # -- metrics.json
+    order = {(s.name, c): k for k, (s, c, _) in enumerate(tasks)}
+    records.sort(key=lambda r: order[(r.scenario, r.controller)])
+    any_scenario = next(iter(scenarios.values()))
+    doc: dict[str, Any] = {
+        "meta": _meta(
+            any_scenario,
+            quick=quick,
+            jobs=jobs,
+            cpu_count=os.cpu_count(),
+            runs_wall_time_s=runs_wall,
+            interface_stiffness={
+                "translational_N_per_m": any_scenario.interface.stiffness_translational_N_per_m
+                if any_scenario.interface
+                else None,
+                "rotational_Nm_per_rad": any_scenario.interface.stiffness_rotational_Nm_per_rad
+                if any_scenario.interface
+                else None,
+            },
+            deviations=list(DEVIATIONS),
+            scenarios={s.name: s.summary() for s in scenarios.values()},
+        )
+    }
+    for k, phase in scenarios:
+        doc.setdefault(f"set{k}", {}).setdefault(phase, {})
+    for rec in records:
+        key = (rec.paper_set, rec.phase)
+        doc[f"set{key[0]}"][key[1]][rec.controller] = rec.to_json(out_dir)
+    doc["meta"]["failed_runs"] = [f"{r.scenario} {r.controller}" for r in records if r.failed]
+
+    # -- figures
+    from .sim import SimulationLog
+
+    figures: dict[str, Path] = {}
+    figure_errors: dict[str, str] = {}
+    for s in scenarios.values():
+        recs = [r for r in records if r.scenario == s.name]
+        logs, errors = {}, {}
+        for r in recs:
+            logs[r.controller] = SimulationLog.load_npz(r.log_path) if r.log_path is not None else None
+            if r.error:
+                errors[r.controller] = r.error
+        try:
+            name, fig = plots.scenario_figure(s, logs, errors)
+            figures[s.name] = plots.save_figure(fig, out_dir / name)
+        except Exception as err:  # a plotting problem must not lose the runs
+            figure_errors[s.name] = _one_line(f"{type(err).__name__}: {err}")
+            say(f"{s.name}: figure failed: {figure_errors[s.name]}")
+    doc["meta"]["figures"] = {k: str(p.relative_to(out_dir)) for k, p in figures.items()}
+    doc["meta"]["wall_time_s"] = time.perf_counter() - wall0
+    doc = _metrics.jsonable(doc)
+    metrics_path = atomic_write_text(out_dir / "metrics.json", json.dumps(doc, indent=2))
+    report_path = atomic_write_text(out_dir / "report.md", report.render_report(doc))
+    if pairs is None:
+        try:
+            _metrics.validate_reproduce_metrics(doc)
+        except _metrics.MetricsDocumentError as err:  # our own bug, not the user's input
+            raise RuntimeError(f"internal error: {metrics_path} has the wrong shape: {err}") from err
+    return ReproduceResult(
+        doc, records, metrics_path, report_path, figures, figure_errors, time.perf_counter() - wall0
+    )

@@ -1,0 +1,307 @@
+"""Figures of the paper's Sets (Figs. 5-12), matplotlib with the Agg canvas, written as PNG.
+
+Every figure puts the C1-based controller and the C2-based one side by side (one column
+each, shared y axes per row), shades the steady window the metrics use, and labels its axes
+with units:
+
+- tracking (Set 1, Figs. 5-6, :func:`tracking_figure`): tracking error q - q_desired of the
+  left-leg joints (q1..q3) and of the right-leg joints (q4..q6) [rad], and the valve
+  voltages of each leg [V]. In DSP the right-leg joints are dependent (their desired values
+  come from closure).
+- interaction (Sets 2-4, Figs. 7-12, :func:`interaction_figure`): the interaction wrench at
+  the back (and at the right cuff in LSP), Fx and Fy [N] on the left axis and Tz [N m] on
+  the right one; for Set 2 also FARC's Delta1n estimate (the inferred human pose) of each
+  frame, as its change since t = 0 ([m] left, [rad] right).
+
+A run that failed shows what its log holds, with a note giving the error; a run without a
+log shows only the note. The module never touches pyplot's global state (it builds
+``matplotlib.figure.Figure`` objects directly), so it is safe in worker processes and tests.
+"""
+
+from __future__ import annotations
+
+import io
+import textwrap
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+__all__ = [
+    "PAPER_FIGURES",
+    "figure_name",
+    "interaction_figure",
+    "save_figure",
+    "scenario_figure",
+    "tracking_figure",
+]
+
+#: (paper Set, phase) -> the paper's figure number.
+PAPER_FIGURES: dict[tuple[int, str], int] = {
+    (1, "LSP"): 5,
+    (1, "DSP"): 6,
+    (2, "LSP"): 7,
+    (2, "DSP"): 8,
+    (3, "LSP"): 9,
+    (3, "DSP"): 10,
+    (4, "LSP"): 11,
+    (4, "DSP"): 12,
+}
+_JOINTS = ("q1 l_ankle", "q2 l_knee", "q3 l_hip", "q4 r_hip", "q5 r_knee", "q6 r_ankle")
+_FRAME_TITLES = {"back": "back", "r_cuff": "right cuff", "l_cuff": "left cuff"}
+_FRAME_INDEX = {"back": 0, "l_cuff": 1, "r_cuff": 2}
+_COLORS = ("tab:blue", "tab:orange", "tab:green")
+
+
+def figure_name(scenario) -> str:
+    """``fig7_set2_lsp.png`` for a paper Set, else ``<scenario name>.png``."""
+    number = PAPER_FIGURES.get((scenario.paper_set, scenario.phase))
+    return f"fig{number}_{scenario.name}.png" if number else f"{scenario.name}.png"
+
+
+def save_figure(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
+    """Write ``fig`` as PNG to ``path`` (atomically: never half-written)."""
+    from .sim import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+# ----------------------------------------------------------------------------- helpers
+def _note(ax, text: str) -> None:
+    ax.text(
+        0.5,
+        0.5,
+        "\n".join(textwrap.wrap(text, 60)[:6]),
+        transform=ax.transAxes,
+        ha="center",
+        va="center",
+        fontsize=7,
+        color="tab:red",
+        bbox={"boxstyle": "round", "facecolor": "white", "edgecolor": "tab:red", "alpha": 0.9},
+        zorder=10,
+    )
+
+
+def _has(log, *names: str) -> bool:
+    return log is not None and getattr(log, "n", 0) > 0 and all(n in log for n in names)
+
+
+def _shade(ax, steady_from_s: float | None, t_end: float | None) -> None:
+    if steady_from_s is not None and t_end is not None and t_end > steady_from_s:
+        ax.axvspan(steady_from_s, t_end, color="0.93", zorder=0, lw=0)
+
+
+def _grid(n_rows: int, controllers: Sequence[str], title: str) -> tuple[Figure, np.ndarray]:
+    fig = Figure(figsize=(11.0, 1.0 + 2.3 * n_rows), layout="constrained")
+    axes = fig.subplots(n_rows, len(controllers), sharex=True, sharey="row", squeeze=False)
+    fig.suptitle(title, fontsize=11)
+    return fig, axes
+
+
+def _column_titles(axes: np.ndarray, controllers: Sequence[str], errors: Mapping[str, str]) -> None:
+    for j, name in enumerate(controllers):
+        axes[0, j].set_title(name + ("  (run failed)" if name in errors else ""), fontsize=10)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+
+
+def _failure_notes(axes: np.ndarray, controllers, logs, errors, needed: Sequence[str]) -> None:
+    for j, name in enumerate(controllers):
+        log = logs.get(name)
+        if name in errors:
+            _note(axes[0, j], f"run failed: {errors[name]}")
+        if not _has(log, *needed):
+            for ax in axes[:, j] if name not in errors else axes[1:, j]:
+                _note(ax, "no data")
+
+
+def _t_end(logs: Mapping) -> float | None:
+    ends = [float(log["t"][-1]) for log in logs.values() if _has(log, "t")]
+    return max(ends) if ends else None
+
+
+# ----------------------------------------------------------------------------- Set 1
+def tracking_figure(
+    logs: Mapping[str, object],
+    controllers: Sequence[str],
+    *,
+    title: str,
+    steady_from_s: float | None = None,
+    duration_s: float | None = None,
+    errors: Mapping[str, str] | None = None,
+) -> Figure:
+    """Tracking errors and valve voltages, one column per controller (Figs. 5-6).
+
+    Args:
+        logs: controller -> log with t, q (9), q_desired (9), u (6); None for no log.
+        controllers: the column order.
+        title: the figure's title.
+        steady_from_s: start of the shaded steady window [s].
+        duration_s: end of the shaded window [s] (default the last logged time).
+        errors: controller -> error message of a failed run.
+    """
+    errors = dict(errors or {})
+    fig, axes = _grid(4, controllers, title)
+    t_end = duration_s if duration_s is not None else _t_end(logs)
+    rows = (
+        ("left-leg tracking error [rad]", "err", (0, 1, 2)),
+        ("right-leg tracking error [rad]", "err", (3, 4, 5)),
+        ("left-leg valve voltage [V]", "u", (0, 1, 2)),
+        ("right-leg valve voltage [V]", "u", (3, 4, 5)),
+    )
+    for j, name in enumerate(controllers):
+        log = logs.get(name)
+        for i, (_label, kind, joints) in enumerate(rows):
+            ax = axes[i, j]
+            _shade(ax, steady_from_s, t_end)
+            if not _has(log, "t", "q", "q_desired", "u"):
+                continue
+            t = log["t"]
+            data = (log["q"][:, 3:] - log["q_desired"][:, 3:]) if kind == "err" else log["u"]
+            for c, k in enumerate(joints):
+                ax.plot(
+                    t,
+                    data[:, k],
+                    color=_COLORS[c],
+                    lw=0.9,
+                    label=_JOINTS[k].replace("q", "u") if kind == "u" else _JOINTS[k],
+                )
+            ax.grid(True, lw=0.3)
+    for i, (label, _kind, _joints) in enumerate(rows):
+        axes[i, 0].set_ylabel(label, fontsize=9)
+        handles, labels = _first_handles(axes[i])
+        if handles:
+            axes[i, -1].legend(handles, labels, fontsize=7, loc="upper right", ncols=3)
+    _column_titles(axes, controllers, errors)
+    _failure_notes(axes, controllers, logs, errors, ("t", "q", "q_desired", "u"))
+    return fig
+
+
+def _first_handles(row) -> tuple[list, list]:
+    for ax in row:
+        handles, labels = ax.get_legend_handles_labels()
+        if handles:
+            return handles, labels
+    return [], []
+
+
+# ----------------------------------------------------------------------------- Sets 2-4
+def interaction_figure(
+    logs: Mapping[str, object],
+    controllers: Sequence[str],
+    frames: Sequence[str],
+    *,
+    title: str,
+    show_delta: bool = False,
+    steady_from_s: float | None = None,
+    duration_s: float | None = None,
+    errors: Mapping[str, str] | None = None,
+) -> Figure:
+    """Interaction wrenches (and FARC's Delta1n), one column per controller (Figs. 7-12).
+
+    Args:
+        logs: controller -> log with t, F_hm (9) and, for ``show_delta``, delta1n (9).
+        controllers: the column order.
+        frames: interaction frames, one row each (``"back"``, ``"r_cuff"``).
+        title: the figure's title.
+        show_delta: add one row per frame with Delta1n - Delta1n(0).
+        steady_from_s, duration_s: the shaded steady window [s].
+        errors: controller -> error message of a failed run.
+    """
+    errors = dict(errors or {})
+    rows: list[tuple[str, str]] = [("force", f) for f in frames]
+    if show_delta:
+        rows += [("delta", f) for f in frames]
+    fig, axes = _grid(len(rows), controllers, title)
+    t_end = duration_s if duration_s is not None else _t_end(logs)
+    twins = np.empty(axes.shape, dtype=object)
+    for i, (kind, frame) in enumerate(rows):
+        k = 3 * _FRAME_INDEX[frame]
+        signal = "F_hm" if kind == "force" else "delta1n"
+        for j, name in enumerate(controllers):
+            ax = axes[i, j]
+            tw = twins[i, j] = ax.twinx()
+            _shade(ax, steady_from_s, t_end)
+            ax.grid(True, lw=0.3)
+            log = logs.get(name)
+            if not _has(log, "t", signal):
+                continue
+            t = log["t"]
+            y = np.asarray(log[signal][:, k : k + 3], dtype=float)
+            if kind == "delta":
+                y = y - y[0]
+            if kind == "force":
+                names = ("Fx [N]", "Fy [N]", "Tz [N m] (right axis)")
+            else:
+                names = ("x [m]", "y [m]", "θ [rad] (right axis)")
+            ax.plot(t, y[:, 0], color=_COLORS[0], lw=0.9, label=names[0])
+            ax.plot(t, y[:, 1], color=_COLORS[1], lw=0.9, label=names[1])
+            tw.plot(t, y[:, 2], color=_COLORS[2], lw=0.9, ls="--", label=names[2])
+        where = _FRAME_TITLES.get(frame, frame)
+        if kind == "force":
+            axes[i, 0].set_ylabel(f"{where}: Fx, Fy [N]", fontsize=9)
+            twins[i, -1].set_ylabel("Tz [N m]", fontsize=9)
+        else:
+            axes[i, 0].set_ylabel(f"{where} Δ1n change: x, y [m]", fontsize=9)
+            twins[i, -1].set_ylabel("θ [rad]", fontsize=9)
+        _share_twins(twins[i])
+        handles, labels = [], []
+        for ax, tw in zip(axes[i], twins[i], strict=True):
+            h1, l1 = ax.get_legend_handles_labels()
+            h2, l2 = tw.get_legend_handles_labels()
+            if h1 or h2:
+                handles, labels = h1 + h2, l1 + l2
+                break
+        if handles:
+            axes[i, -1].legend(handles, labels, fontsize=7, loc="upper right", ncols=3)
+    _column_titles(axes, controllers, errors)
+    needed = ("t", "F_hm", "delta1n") if show_delta else ("t", "F_hm")
+    _failure_notes(axes, controllers, logs, errors, needed)
+    return fig
+
+
+def _share_twins(row) -> None:
+    """Same y limits on a row's right-hand axes; tick labels only on the last one."""
+    lims = [tw.get_ylim() for tw in row if tw.lines]
+    if lims:
+        lo, hi = min(a for a, _ in lims), max(b for _, b in lims)
+        for tw in row:
+            tw.set_ylim(lo, hi)
+    for tw in row[:-1]:
+        tw.tick_params(labelright=False)
+
+
+# ----------------------------------------------------------------------------- dispatch
+def scenario_figure(
+    scenario, logs: Mapping[str, object], errors: Mapping[str, str] | None = None
+) -> tuple[str, Figure]:
+    """The figure of a scenario's runs and its file name (``fig7_set2_lsp.png``).
+
+    Set 1 (tracking) gives :func:`tracking_figure`; Sets 2-4 give :func:`interaction_figure`
+    (with the Delta1n rows for Set 2 and for scenarios outside the paper's Sets).
+    """
+    from .metrics import INTERACTION_PHASE_FRAMES
+
+    number = PAPER_FIGURES.get((scenario.paper_set, scenario.phase))
+    prefix = f"Fig. {number} equivalent: " if number else ""
+    title = f"{prefix}{scenario.description}"
+    common = {
+        "title": title,
+        "steady_from_s": scenario.steady_start_s,
+        "duration_s": scenario.duration_s,
+        "errors": errors,
+    }
+    if scenario.task == "tracking":
+        fig = tracking_figure(logs, scenario.controllers, **common)
+    else:
+        fig = interaction_figure(
+            logs,
+            scenario.controllers,
+            INTERACTION_PHASE_FRAMES[scenario.phase],
+            show_delta=scenario.paper_set in (None, 2),
+            **common,
+        )
+    return figure_name(scenario), fig
