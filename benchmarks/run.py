@@ -90,6 +90,55 @@ def bench_phases(exo: exo_pin.ExoModel, reps: dict) -> dict:
     return out
 
 
+def bench_plant(exo: exo_pin.ExoModel, reps: dict, slow_reps: dict) -> dict:
+    """One Plant.rk4_step (hydraulics, interface, human attached, KKT forward dynamics) per
+    phase, fast path and reference path, next to pinocchio.constraintDynamics on the same state.
+
+    The state is the human's at t = 0 (the paper's Set 1 motion), so that the interface
+    forces are realistic, with the chamber pressures holding it (static_initial_state).
+    """
+    from exo_pin import sim
+    from exo_pin.human import HumanMotion
+    from exo_pin.hydraulics import HydraulicParameters
+
+    hyd = HydraulicParameters.from_toml()
+    u = np.array([0.3, -0.2, 0.1, -0.1, 0.2, -0.3])
+    dt = 1e-4
+    out = {}
+    for name in ("LSP", "DSP"):
+        human = HumanMotion.from_paper(exo, name, duration=0.01, dt=dt)
+        h0 = human.at(0.0)
+        plant = sim.Plant(exo, hyd, human.phase, human=human)
+        x = sim.static_initial_state(plant, np.array(h0.q), np.array(h0.v))
+        ref = sim.Plant(exo, hyd, human.phase, human=human, contact_targets=plant.contact_targets, fast=False)
+        L = plant.layout
+        q, v = x[L.q], x[L.v]
+        outputs: dict = {}
+        plant.derivative(0.0, x, u, outputs)
+        tau_full = exo.B_a @ outputs["tau"]
+        models, datas, data, prox = _pin_constraint_setup(exo, human.phase)
+
+        def anchor(models=models, datas=datas, data=data, prox=prox, q=q, v=v, tau_full=tau_full):
+            pin.constraintDynamics(exo.model, data, q, v, tau_full, models, datas, prox)
+
+        t_step, t_pin = time_pair(lambda plant=plant, x=x: plant.rk4_step(0.001, x, u, dt), anchor, **reps)
+        t_out, _ = time_pair(
+            lambda plant=plant, x=x, o=outputs: plant.rk4_step(0.001, x, u, dt, o), anchor, **reps
+        )
+        t_der, _ = time_pair(lambda plant=plant, x=x: plant.derivative(0.001, x, u), anchor, **reps)
+        t_ref, _ = time_pair(lambda ref=ref, x=x: ref.rk4_step(0.001, x, u, dt), anchor, **slow_reps)
+        t_ref_der, _ = time_pair(lambda ref=ref, x=x: ref.derivative(0.001, x, u), anchor, **slow_reps)
+        out[name] = {
+            "plant_step": t_step,
+            "plant_step_with_outputs": t_out,
+            "plant_derivative": t_der,
+            "plant_step_reference": t_ref,
+            "plant_derivative_reference": t_ref_der,
+            "pin_constraint_dynamics": t_pin,
+        }
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, help="write the figures to this JSON file")
@@ -100,6 +149,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.quick
         else {"repeats": 30, "number": 200, "warmup": 200}
     )
+    slow_reps = (  # the reference plant step costs about 0.5 ms
+        {"repeats": 3, "number": 10, "warmup": 5}
+        if args.quick
+        else {"repeats": 15, "number": 40, "warmup": 20}
+    )
 
     exo = exo_pin.ExoModel.from_urdf()
     rng = np.random.default_rng(0)
@@ -108,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
 
     t = bench_terms(exo, q, v, reps)
     ph = bench_phases(exo, reps)
+    pl = bench_plant(exo, reps, slow_reps)
     rows = [
         ("ExoModel.terms()", t["terms"], t["pinocchio_calls_in_terms"]),
         ("  anchor: its bare Pinocchio calls", t["pinocchio_calls_in_terms"], None),
@@ -116,6 +171,14 @@ def main(argv: list[str] | None = None) -> int:
         anchor = ph["pin_constraint_dynamics"][name]
         rows.append((f"reduced_model {name}", ph["reduced_model"][name], anchor))
         rows.append((f"forward_dynamics {name}", ph["forward_dynamics"][name], anchor))
+        rows.append((f"  anchor: pinocchio.constraintDynamics {name}", anchor, None))
+    for name, f in pl.items():
+        anchor = f["pin_constraint_dynamics"]
+        rows.append((f"plant step (RK4, human) {name}", f["plant_step"], anchor))
+        rows.append((f"  the same, with outputs {name}", f["plant_step_with_outputs"], anchor))
+        rows.append((f"  plant derivative {name}", f["plant_derivative"], anchor))
+        rows.append((f"  reference path: plant step {name}", f["plant_step_reference"], anchor))
+        rows.append((f"  reference path: plant derivative {name}", f["plant_derivative_reference"], anchor))
         rows.append((f"  anchor: pinocchio.constraintDynamics {name}", anchor, None))
     print(f"{'figure':<44} {'median per call':>16}  {'[p10 .. p90]':<20} ratio")
     for name, timing, anchor in rows:
@@ -128,6 +191,21 @@ def main(argv: list[str] | None = None) -> int:
             "terms_vs_pinocchio_calls": t["terms"].median_us / t["pinocchio_calls_in_terms"].median_us
         },
         "spread": {k: _spread(v) for k, v in t.items()},
+    }
+    lsp = pl["LSP"]
+    results["plant_step_us"] = lsp["plant_step"].median_us
+    results["pin_constraint_dynamics_plant_state_us"] = lsp["pin_constraint_dynamics"].median_us
+    results["ratios"]["plant_step_vs_constraint_dynamics"] = (
+        lsp["plant_step"].median_us / lsp["pin_constraint_dynamics"].median_us
+    )
+    results["plant"] = {
+        name: {
+            **{f"{k}_us": timing.median_us for k, timing in f.items()},
+            "step_vs_constraint_dynamics": f["plant_step"].median_us / f["pin_constraint_dynamics"].median_us,
+            "speedup_vs_reference": f["plant_step_reference"].median_us / f["plant_step"].median_us,
+            "spread": {k: _spread(timing) for k, timing in f.items()},
+        }
+        for name, f in pl.items()
     }
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))

@@ -335,6 +335,80 @@ def _result(robot, phase, idx, q, qdd, lam) -> ForwardDynamics:
     return ForwardDynamics(qdd, lam, by_contact, F_L, F_R)
 
 
+class _FastPlan(NamedTuple):
+    """What the plant's compiled fast path needs of a phase (exo_pin.sim.Plant, exo_pin._kernels.plant).
+
+    Attributes:
+        idx: the phase's :class:`_PhaseIndex`.
+        c0, c1: frame ids of the (at most two) contacts, -1 when absent.
+        crow: (m,) locked spatial row (0..5) of each constraint row; cidx: (m,) its contact (0, 1).
+        feet: per contact on a foot with a sole: (foot, first row, rows end, planar slots of
+            its rows, (contact frame id, sole frame id) when the wrench is shifted to the sole, else None).
+    """
+
+    idx: _PhaseIndex
+    c0: int
+    c1: int
+    crow: np.ndarray
+    cidx: np.ndarray
+    feet: tuple
+
+
+def _fast_plan(robot: RigidBodyModel, phase: Phase) -> _FastPlan | None:
+    """The phase's :class:`_FastPlan` (cached on the robot), or None for more than two contacts."""
+    key = ("fast_plan", id(phase))
+    hit = robot._cache.get(key)
+    if hit is not None and hit[0] is phase:
+        return hit[1]
+    idx = _index(robot, phase)
+    plan = None
+    if len(idx.contact_ids) <= 2:
+        ids = (*idx.contact_ids, -1, -1)
+        crow = np.array([r for rows in idx.row_index for r in rows], dtype=np.int64)
+        cidx = np.array([k for k, rows in enumerate(idx.row_index) for _ in rows], dtype=np.int64)
+        feet = []
+        for c, sl, rows in zip(phase.contacts, idx.slices, idx.row_index, strict=True):
+            sole = robot.sole_frames.get(c.foot)
+            if sole is None:
+                continue
+            slots = tuple({0: 0, 1: 1, 5: 2}[int(r)] for r in rows)
+            shift = None if c.frame == sole else (robot.frame_id(c.frame), robot.frame_id(sole))
+            feet.append((c.foot, sl.start, sl.stop, slots, shift))
+        plan = _FastPlan(idx, ids[0], ids[1], crow, cidx, tuple(feet))
+    robot._cache[key] = (phase, plan)
+    return plan
+
+
+def _fast_result(robot: RigidBodyModel, phase: Phase, plan: _FastPlan, qdd, lam) -> ForwardDynamics:
+    """:func:`_result` from a :class:`_FastPlan` (the same sums in the same order, on floats);
+    placements from ``robot.data.oMi`` (kinematics done at the state of qdd)."""
+    by_contact = {c.frame: lam[sl] for c, sl in zip(phase.contacts, plan.idx.slices, strict=True)}
+    if not robot.sole_frames:
+        return ForwardDynamics(qdd, lam, by_contact, None, None)
+    values = lam.tolist()
+    feet = {foot: [0.0, 0.0, 0.0] for foot in robot.sole_frames}
+    for foot, start, _, slots, shift in plan.feet:
+        w = [0.0, 0.0, 0.0]  # planar [Fx, Fy, Tz] at the contact frame
+        for k, slot in enumerate(slots):
+            w[slot] = values[start + k]
+        if shift is not None:  # shift to the sole: Tz += (p - s) x F
+            p = pin.updateFramePlacement(robot.model, robot.data, shift[0]).translation
+            s = pin.updateFramePlacement(robot.model, robot.data, shift[1]).translation
+            w[2] += float((p[0] - s[0]) * w[1] - (p[1] - s[1]) * w[0])
+        total = feet[foot]
+        total[0] += w[0]
+        total[1] += w[1]
+        total[2] += w[2]
+    left, right = feet.get("left"), feet.get("right")
+    return ForwardDynamics(
+        qdd,
+        lam,
+        by_contact,
+        None if left is None else np.array(left),
+        None if right is None else np.array(right),
+    )
+
+
 # ----------------------------------------------------------------------------- reduced model
 class ReducedModel(NamedTuple):
     """Reduced dynamics of a phase: ``M q''_ind + C q'_ind + G = B tau + J_hm^T F_hm``.

@@ -808,3 +808,71 @@ def lumped_terms(
     q_v = (A1 * A1 / V1 + A2 * A2 / V2) * h  # Eq. 35
     leakage = -p.bulk_modulus * p.leakage_coefficient * (P1 - P2) * (A1 / V1 + A2 / V2)
     return LumpedTerms(K_q, q_v, h, leakage)
+
+
+# ---------------------------------------------------------------------------- compiled fast path
+def _packed_parameters(params: HydraulicParameters) -> np.ndarray:
+    """The parameters as one (15, 6) array for the compiled kernels (exo_pin._kernels.plant).
+
+    Rows follow the kernel's row constants (a^2 + b^2, 2 a b, s a b, phi0, s, A1, A2, V01,
+    V02, x_L,min, stroke, C_t, b_v, k_q); the last row holds the scalars
+    (P_s, P_r, beta, voltage limit, omega_v, zeta_v).
+    """
+    from ._kernels import plant as _kp
+
+    p = params
+    out = np.zeros((_kp.N_HYD_ROWS, _N))
+    for row, value in (
+        (_kp.AB2, p._ab2),
+        (_kp.TWO_AB, p._2ab),
+        (_kp.SAB, p._sab),
+        (_kp.PHI0, p.pivot_angle_offset),
+        (_kp.SIGN, p.direction_sign),
+        (_kp.CAP_AREA, p.cap_area),
+        (_kp.ROD_AREA, p.rod_side_area),
+        (_kp.V01, p.cap_dead_volume),
+        (_kp.V02, p.rod_dead_volume),
+        (_kp.XMIN, p.retracted_length),
+        (_kp.STROKE, p.stroke),
+        (_kp.LEAK, p.leakage_coefficient),
+        (_kp.VISC, p.viscous_friction),
+        (_kp.KQ, p.flow_gain),
+    ):
+        out[row] = value
+    scalars = out[_kp.SCALARS]
+    scalars[_kp.P_SUPPLY] = p.supply_pressure
+    scalars[_kp.P_RETURN] = p.return_pressure
+    scalars[_kp.BETA] = p.bulk_modulus
+    scalars[_kp.U_LIMIT] = p.voltage_limit
+    scalars[_kp.OMEGA_V] = p.valve_natural_frequency
+    scalars[_kp.ZETA_V] = p.valve_damping_ratio
+    out.flags.writeable = False
+    return out
+
+
+def _fast_rates(
+    params: HydraulicParameters,
+    q_joints: np.ndarray,
+    qdot_joints: np.ndarray,
+    P1: np.ndarray,
+    P2: np.ndarray,
+    x_v: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Compiled ``(joint_torques + friction_torques, P1', P2')`` in one pass (the plant's fast
+    path; for tests and benchmarks: the plant keeps the packed parameters itself)."""
+    from ._kernels.plant import hydraulic_rhs
+
+    tau, P1_dot, P2_dot = np.empty(_N), np.empty(_N), np.empty(_N)
+    f = np.ascontiguousarray
+    hydraulic_rhs(
+        _packed_parameters(params),
+        f(q_joints, dtype=float),
+        f(qdot_joints, dtype=float),
+        f(P1, dtype=float),
+        f(P2, dtype=float),
+        f(x_v, dtype=float),
+        tau,
+        P1_dot,
+        P2_dot,
+    )
+    return tau, P1_dot, P2_dot

@@ -33,6 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import _validate
+from ._kernels.plant import interaction_state as _interaction_state
 from .exceptions import ParameterError
 from .model import INTERACTION_FRAMES, ExoModel
 
@@ -207,22 +208,18 @@ def exo_interaction_state(exo: ExoModel, q, v) -> InteractionState:
     v = _validate.vector("v", v, 9)
     _forward_kinematics(model, data, q, v)
     b, l, r = _interaction_ids(exo)
-    # tolist(): a handful of Python floats is cheaper than indexing numpy scalars.
-    Hb = _frame_placement(model, data, b).homogeneous.tolist()
-    Hl = _frame_placement(model, data, l).homogeneous.tolist()
-    Hr = _frame_placement(model, data, r).homogeneous.tolist()
-    wb = _frame_velocity(model, data, b, _LWA).vector.tolist()
-    wl = _frame_velocity(model, data, l, _LWA).vector.tolist()
-    wr = _frame_velocity(model, data, r, _LWA).vector.tolist()
-    atan2 = math.atan2
-    poses = np.array(
-        (
-            Hb[0][3], Hb[1][3], atan2(Hb[1][0], Hb[0][0]),
-            Hl[0][3], Hl[1][3], atan2(Hl[1][0], Hl[0][0]),
-            Hr[0][3], Hr[1][3], atan2(Hr[1][0], Hr[0][0]),
-        )
-    )  # fmt: skip
-    velocities = np.array((wb[0], wb[1], wb[5], wl[0], wl[1], wl[5], wr[0], wr[1], wr[5]))
+    poses, velocities = np.empty(9), np.empty(9)
+    # One compiled call copies the entries and takes the angles (atan2(R10, R00)).
+    _interaction_state(
+        _frame_placement(model, data, b).homogeneous,
+        _frame_placement(model, data, l).homogeneous,
+        _frame_placement(model, data, r).homogeneous,
+        _frame_velocity(model, data, b, _LWA).vector,
+        _frame_velocity(model, data, l, _LWA).vector,
+        _frame_velocity(model, data, r, _LWA).vector,
+        poses,
+        velocities,
+    )
     return InteractionState(poses, velocities)
 
 

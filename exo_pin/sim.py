@@ -10,8 +10,12 @@ Each plant step is one fixed-step RK4 step (dt, default 1e-4 s) of
     tau = (P1 A1 - P2 A2) dx_L/dq - b_v h^2 q' (viscous piston friction) and the interface wrench F_hm = K (x_h - x_e) + B (x_h' - x_e'),
     P1', P2' from the chamber equations (Eq. 27),
 
-with the valve command u held constant over the step (zero-order hold). The controller is
-sampled every ``control_period`` (default dt). After each step the invariants are checked:
+with the valve command u held constant over the step (zero-order hold). By default the
+right-hand side runs on a compiled fast path (``Plant(fast=True)``: one fused set of Pinocchio
+calls per evaluation, the rest in ``exo_pin._kernels.plant``); ``Plant(fast=False)`` is the
+reference path, the plain composition of the public functions; a test holds the two together
+to 1e-9. The controller is sampled every ``control_period`` (default dt). After each step the
+invariants are checked:
 finite state, chamber pressures in ``[0, P_s + margin]``, constraint residual below
 ``max_constraint_residual``; the state is projected back onto the constraints when its
 residual exceeds ``projection_tolerance`` (closure for q, the kinetic-energy-metric projection
@@ -39,16 +43,19 @@ import numpy as np
 import pinocchio as pin
 
 from . import constrained
+from ._kernels import plant as _kp
 from .control.controller import Controller, ControllerContext, Measurement
 from .exceptions import ExoPinError, ParameterError
 from .hydraulics import (
     HydraulicParameters,
+    _packed_parameters,
     equilibrium_pressures,
     friction_torques,
     joint_torques,
     pressure_derivatives,
     valve_derivatives,
 )
+from .interface import InterfaceParameters
 from .model import ExoModel
 from .phases import ALL_PHASES, Phase
 
@@ -192,6 +199,21 @@ class Supervisor(Protocol):
 
 
 # ----------------------------------------------------------------------------- plant
+_F64 = np.dtype(np.float64)
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_fk = pin.forwardKinematics
+_classical_acc = pin.getFrameClassicalAcceleration
+_placement = pin.updateFramePlacement
+_jacobians = pin.computeJointJacobians  # without q: reuses the placements of forwardKinematics
+_frame_jacobian = pin.getFrameJacobian
+_crba = pin.crba
+_nle = pin.nonLinearEffects
+
+
+def _is_vec9(a) -> bool:
+    return type(a) is np.ndarray and a.shape == (9,) and a.dtype == _F64
+
+
 class Plant:
     """The exoskeleton plant: rigid body in a phase, cylinders, interface to the human.
 
@@ -205,6 +227,15 @@ class Plant:
         interface: interface parameters (``exo_pin.interface.InterfaceParameters``); None for
             the default stiffness when a human is given.
         disturbance: optional ``t -> generalized force (9,)`` added to the rigid body [N, N m].
+        fast: evaluate the right-hand side on the compiled fast path (the default): one fused
+            set of Pinocchio calls per evaluation and the hydraulics, interface, KKT solve and
+            RK4 stage update in one compiled kernel (``exo_pin._kernels.plant``). False runs
+            the reference path (the plain composition of :func:`~exo_pin.hydraulics.joint_torques`,
+            :func:`~exo_pin.interface.interaction_wrench`,
+            :func:`~exo_pin.constrained.forward_dynamics`, ...); both agree to round-off (a test
+            holds them to 1e-9). Unsupported set-ups (a non-planar robot, more than two
+            contacts) and failing evaluations (non-finite values, a singular system) always
+            take the reference path, which raises the documented errors.
     """
 
     def __init__(
@@ -217,26 +248,34 @@ class Plant:
         interface: Any = None,
         contact_targets: Mapping[str, pin.SE3] | None = None,
         disturbance: Callable[[float], np.ndarray] | None = None,
+        fast: bool = True,
     ):
         self.exo = exo
         self.hydraulics = hydraulics
         self.phase = phase
         self.human = human
         if human is not None and interface is None:
-            from .interface import InterfaceParameters
-
             interface = InterfaceParameters()
         self.interface = interface
         self.contact_targets = dict(contact_targets) if contact_targets is not None else None
         self.disturbance = disturbance
         self.layout = StateLayout(exo.model.nq, exo.model.nv, hydraulics.valve_dynamics)
         self._zero_F = np.zeros(9)
+        self.fast = bool(fast)
+        self._fast_cache: dict = {}
 
     # -- pieces of the right-hand side -------------------------------------------------
     def interaction(self, t: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Interface wrench F_hm (9,) on the exoskeleton and the human's poses (9,) (or None)."""
         if self.human is None:
             return self._zero_F, None
+        if self.fast:
+            out = self._interaction_fast(t, q, v)
+            if out is not None:
+                return out
+        return self._interaction_reference(t, q, v)
+
+    def _interaction_reference(self, t: float, q: np.ndarray, v: np.ndarray):
         from .interface import exo_interaction_state, interaction_wrench
 
         h = self.human.at(t)
@@ -245,6 +284,19 @@ class Plant:
 
     def derivative(self, t: float, x: np.ndarray, u: np.ndarray, outputs: dict | None = None) -> np.ndarray:
         """State derivative at (t, x) under valve command u (6,) [V]. Fills ``outputs`` when given."""
+        if self.fast:
+            fx = self._fast_setup(x, u)
+            if fx is not None:
+                x, u = fx
+                Kd = self._fast_cache["rk4"][2]
+                self._fast_eval(t, x, u, Kd, 0, -1, x, 0.0, x, outputs)
+                return Kd[0].copy()
+        return self._derivative_reference(t, x, u, outputs)
+
+    def _derivative_reference(
+        self, t: float, x: np.ndarray, u: np.ndarray, outputs: dict | None = None
+    ) -> np.ndarray:
+        """The reference right-hand side: the plain composition of the public functions."""
         L, p = self.layout, self.hydraulics
         q, v = x[L.q], x[L.v]
         P1, P2 = x[L.P1], x[L.P2]
@@ -252,7 +304,7 @@ class Plant:
         x_v = x[L.x_v] if L.valve_dynamics else u
         tau = joint_torques(p, qj, P1, P2) + friction_torques(p, qj, vj)  # Eq. 30: tau = h P_L - B q'
 
-        F_hm, x_h = self.interaction(t, q, v)
+        F_hm, x_h = self._interaction_reference(t, q, v) if self.human is not None else (self._zero_F, None)
         if self.disturbance is not None:
             raise ParameterError("generalized-force disturbances are not supported yet")
         fd = constrained.forward_dynamics(self.exo, self.phase, q, v, tau, F_hm)
@@ -279,11 +331,231 @@ class Plant:
         self, t: float, x: np.ndarray, u: np.ndarray, dt: float, outputs: dict | None = None
     ) -> np.ndarray:
         """One RK4 step of length dt [s] with u held (zero-order hold)."""
-        k1 = self.derivative(t, x, u, outputs)
-        k2 = self.derivative(t + 0.5 * dt, x + (0.5 * dt) * k1, u)
-        k3 = self.derivative(t + 0.5 * dt, x + (0.5 * dt) * k2, u)
-        k4 = self.derivative(t + dt, x + dt * k3, u)
+        if self.fast:
+            fx = self._fast_setup(x, u)
+            if fx is not None:
+                x, u = fx
+                dt = float(dt)
+                K, xs, _ = self._fast_cache["rk4"]
+                out = np.empty(x.shape[0])
+                ev = self._fast_eval
+                ev(t, x, u, K, 0, 0, x, dt, xs, outputs)
+                ev(t + 0.5 * dt, xs, u, K, 1, 1, x, dt, xs, None)
+                ev(t + 0.5 * dt, xs, u, K, 2, 2, x, dt, xs, None)
+                ev(t + dt, xs, u, K, 3, 3, x, dt, out, None)
+                return out
+        return self._rk4_reference(t, x, u, dt, outputs)
+
+    def _rk4_reference(
+        self, t: float, x: np.ndarray, u: np.ndarray, dt: float, outputs: dict | None = None
+    ) -> np.ndarray:
+        d = self._derivative_reference
+        k1 = d(t, x, u, outputs)
+        k2 = d(t + 0.5 * dt, x + (0.5 * dt) * k1, u)
+        k3 = d(t + 0.5 * dt, x + (0.5 * dt) * k2, u)
+        k4 = d(t + dt, x + dt * k3, u)
         return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+    # -- the compiled fast path -----------------------------------------------------------
+    def _fast_setup(self, x, u):
+        """(x, u) as the kernels take them, with the per-plant caches current; None when the
+        set-up is not supported (the reference path then runs)."""
+        n = self.layout.size
+        if not (type(x) is np.ndarray and x.dtype == _F64 and x.shape == (n,) and x.flags.c_contiguous):
+            x = np.ascontiguousarray(x, dtype=float)
+            if x.shape != (n,):
+                return None
+        if not (type(u) is np.ndarray and u.dtype == _F64 and u.shape == (6,) and u.flags.c_contiguous):
+            u = np.ascontiguousarray(u, dtype=float)
+            if u.shape != (6,):
+                return None
+        return (x, u) if self._fast_ready() else None
+
+    def _fast_ready(self) -> bool:
+        """Bring the per-plant caches up to date; False when the set-up is not supported.
+
+        The cache holds ``"ev"``, everything :meth:`_fast_eval` needs in one tuple, rebuilt
+        when the robot, its data, the hydraulics, the phase or the interface change.
+        """
+        if self.disturbance is not None:
+            return False
+        c = self._fast_cache
+        exo = self.exo
+        human_on = self.human is not None
+        iface = self.interface if human_on else None
+        if (
+            c.get("exo") is exo
+            and c.get("data") is exo.data
+            and c.get("hyd") is self.hydraulics
+            and c.get("phase") is self.phase
+            and c.get("iface") is iface
+            and c.get("human_on") is human_on
+        ):
+            return True
+        n = self.layout.size
+        if not (
+            exo.planar
+            and exo.model.nq == 9
+            and exo.model.nv == 9
+            and exo.B_a.shape == (9, 6)
+            and n == 30 + (12 if self.layout.valve_dynamics else 0)
+            and self.hydraulics.valve_dynamics == self.layout.valve_dynamics
+            and (not human_on or isinstance(iface, InterfaceParameters))
+        ):
+            return False
+        plan = constrained._fast_plan(exo, self.phase)
+        if plan is None:
+            return False
+        from .interface import _interaction_ids
+
+        model, data = exo.model, exo.data
+        hm_ids = _interaction_ids(exo)
+        support = np.zeros((3, model.nv), dtype=np.bool_)
+        for k, fid in enumerate(hm_ids):
+            for jid in model.supports[model.frames[fid].parentJoint]:
+                j = model.joints[jid]
+                if jid > 0 and j.nv > 0:
+                    support[k, j.idx_v : j.idx_v + j.nv] = True
+        if human_on:
+            gains = np.array([iface.stiffness, iface.damping], dtype=float)
+            damped = bool(iface._has_damping)
+        else:
+            gains, damped = np.zeros((2, 9)), False
+        W, si, aux = _kp.pack(
+            _packed_parameters(self.hydraulics),
+            exo.B_a,
+            gains,
+            self.layout.valve_dynamics,
+            human_on,
+            damped,
+            plan.crow,
+            plan.cidx,
+            support,
+        )
+        # Stand-ins for absent contacts and no human, typed as what they replace (Pinocchio's
+        # arrays are writeable, the human's samples on the grid read-only), so that the
+        # kernel keeps one compiled specialisation.
+        h9 = np.zeros(9)
+        h9.flags.writeable = False
+        K = np.zeros((4, n))
+        c.clear()
+        c.update(
+            exo=exo,
+            data=data,
+            hyd=self.hydraulics,
+            phase=self.phase,
+            iface=iface,
+            human_on=human_on,
+            plan=plan,
+        )
+        c["rk4"] = (K, np.zeros(n), np.zeros((1, n)))
+        c["ev"] = (
+            model,
+            data,
+            data.J,  # a live view of Pinocchio's joint Jacobians (valid while data lives)
+            np.zeros(model.nv),
+            plan.c0,
+            plan.c1,
+            hm_ids,
+            W,
+            si,
+            aux,
+            np.zeros(6),
+            np.zeros((6, 9)),
+            np.eye(4),
+            h9,
+        )
+        return True
+
+    def _interaction_fast(self, t, q, v):
+        """Plant.interaction on the compiled path; None to fall back to the reference."""
+        if not self._fast_ready():
+            return None
+        model, data, Jw, _, _, _, hm_ids, W, si, *_ = self._fast_cache["ev"]
+        h = self.human.at(t)
+        hpose, hvel = h.poses, h.velocities
+        if not (_is_vec9(hpose) and _is_vec9(hvel) and _is_vec9(q) and _is_vec9(v)):
+            return None
+        b, l, r = hm_ids
+        _fk(model, data, q)
+        Hb = _placement(model, data, b).homogeneous
+        Hl = _placement(model, data, l).homogeneous
+        Hr = _placement(model, data, r).homogeneous
+        _jacobians(model, data)
+        out = np.empty(27)
+        _kp.interface_wrench(Hb, Hl, Hr, Jw, v, hpose, hvel, W, si, out)
+        F = out[0:9]
+        if not math.isfinite(F.dot(F) + hvel.dot(hvel) + q.dot(q) + v.dot(v)):
+            return None  # the reference raises the documented error
+        return F, hpose
+
+    def _fast_eval(self, t, xs, u, K, row, stage, x0, dt, xs_out, outputs):
+        """One right-hand-side evaluation at (t, xs) into K[row], and the RK4 stage update into xs_out."""
+        model, data, Jw, zero_a, c0, c1, hm_ids, W, si, aux, d6, d69, d44, h9 = self._fast_cache["ev"]
+        q = xs[0:9]
+        v = xs[9:18]
+        _fk(model, data, q, v, zero_a)
+        ac0 = _classical_acc(model, data, c0, _LWA).vector if c0 >= 0 else d6
+        ac1 = _classical_acc(model, data, c1, _LWA).vector if c1 >= 0 else d6
+        human = self.human
+        if human is not None:
+            h = human.at(t)
+            hpose, hvel = h.poses, h.velocities
+            if not (_is_vec9(hpose) and _is_vec9(hvel)):
+                self._fast_fallback(t, xs, u, K, row, stage, x0, dt, xs_out, outputs)
+                return
+            b, l, r = hm_ids
+            Hb = _placement(model, data, b).homogeneous
+            Hl = _placement(model, data, l).homogeneous
+            Hr = _placement(model, data, r).homogeneous
+        else:
+            hpose = hvel = h9
+            Hb = Hl = Hr = d44
+        _jacobians(model, data)
+        status = _kp.plant_stage(
+            xs,
+            u,
+            _crba(model, data, q),
+            _nle(model, data, q, v),
+            _frame_jacobian(model, data, c0, _LWA) if c0 >= 0 else d69,
+            _frame_jacobian(model, data, c1, _LWA) if c1 >= 0 else d69,
+            ac0,
+            ac1,
+            Jw,
+            Hb,
+            Hl,
+            Hr,
+            hpose,
+            hvel,
+            W,
+            si,
+            K,
+            row,
+            stage,
+            x0,
+            dt,
+            xs_out,
+        )
+        if status != 0:
+            self._fast_fallback(t, xs, u, K, row, stage, x0, dt, xs_out, outputs)
+        elif outputs is not None:
+            m = int(si[_kp.I_M])
+            lam = aux[_kp.AUX_LAM : _kp.AUX_LAM + m].copy()
+            fd = constrained._fast_result(
+                self.exo, self.phase, self._fast_cache["plan"], K[row, 9:18].copy(), lam
+            )
+            outputs["tau"] = aux[_kp.AUX_TAU : _kp.AUX_TAU + 6].copy()
+            outputs["F_hm"] = aux[_kp.AUX_F : _kp.AUX_F + 9].copy() if human is not None else self._zero_F
+            outputs["x_h"] = hpose if human is not None else None
+            outputs["F_L"] = fd.F_L
+            outputs["F_R"] = fd.F_R
+            outputs["dynamics"] = fd
+
+    def _fast_fallback(self, t, xs, u, K, row, stage, x0, dt, xs_out, outputs):
+        """Redo one evaluation on the reference path (it raises the documented errors)."""
+        K[row] = self._derivative_reference(t, xs, u, outputs)
+        if stage >= 0:
+            _kp.rk4_update(x0, K, stage, dt, xs_out)
 
     # -- constraints ---------------------------------------------------------------------
     def lock_contacts(self, q: np.ndarray) -> dict[str, pin.SE3]:
@@ -293,6 +565,44 @@ class Plant:
 
     def constraint_residual(self, x: np.ndarray) -> tuple[float, float]:
         """(position residual [m, rad], velocity residual |J_c v| [m/s, rad/s]) of the contacts."""
+        if self.fast:
+            out = self._constraint_residual_fast(x)
+            if out is not None:
+                return out
+        return self._constraint_residual_reference(x)
+
+    def _constraint_residual_fast(self, x):
+        """constraint_residual on the compiled path; None to fall back to the reference."""
+        if not (type(x) is np.ndarray and x.dtype == _F64 and x.shape == (self.layout.size,)):
+            return None
+        if not self._fast_ready():
+            return None
+        c = self._fast_cache
+        model, data, _, _, c0, c1, _, _, si, _, _, d69, d44, _ = c["ev"]
+        if c0 < 0:
+            return 0.0, 0.0
+        targets = self.contact_targets
+        if targets is None:
+            return None
+        contacts = self.phase.contacts
+        try:  # the targets as given now (SE3 objects are mutable: no caching)
+            T0 = targets[contacts[0].frame].homogeneous
+            T1 = targets[contacts[1].frame].homogeneous if c1 >= 0 else d44
+        except (KeyError, AttributeError, TypeError):
+            return None
+        q = x[0:9]
+        _fk(model, data, q)
+        _jacobians(model, data)
+        H0 = _placement(model, data, c0).homogeneous
+        H1 = _placement(model, data, c1).homogeneous if c1 >= 0 else d44
+        J0 = _frame_jacobian(model, data, c0, _LWA)
+        J1 = _frame_jacobian(model, data, c1, _LWA) if c1 >= 0 else d69
+        out = np.empty(2)
+        if not _kp.constraint_residual(H0, H1, T0, T1, J0, J1, x[9:18], si, out):
+            return None
+        return float(out[0]), float(out[1])
+
+    def _constraint_residual_reference(self, x: np.ndarray) -> tuple[float, float]:
         L = self.layout
         q, v = x[L.q], x[L.v]
         idx = constrained._index(self.exo, self.phase)

@@ -199,7 +199,9 @@ class ForceIntentInference:
             try:
                 dq = np.linalg.solve(J, -r)
             except np.linalg.LinAlgError:
-                raise ClosureError(f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q) from None
+                raise ClosureError(
+                    f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q
+                ) from None
             q = pin.integrate(model, q, dq)
             if res <= 1e-6:  # quadratic convergence: the step leaves ~res^2, no need to re-check
                 return q

@@ -1,0 +1,296 @@
+"""The plant's compiled fast path (exo_pin._kernels.plant) against its reference path.
+
+``Plant(..., fast=False)`` is the plain composition of the public functions (hydraulics,
+interface, KKT forward dynamics); the default fast path fuses the Pinocchio calls and does
+the arithmetic in one compiled kernel per evaluation. They must agree to round-off: here
+to 1e-9 relative, per block of the state (q, v, P1, P2, ...) and per logged signal.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from phase_states import consistent_state
+
+import exo_pin
+from exo_pin import hydraulics as hy
+from exo_pin import phases as P
+from exo_pin import sim
+from exo_pin.human import HumanMotion
+from exo_pin.interface import InterfaceParameters
+
+RTOL = 1e-9
+U_OPEN = np.array([0.3, -0.2, 0.1, -0.1, 0.2, -0.3])
+BLOCKS = ("q", "v", "P1", "P2")
+
+
+@pytest.fixture(scope="module")
+def hyd():
+    return hy.HydraulicParameters.from_toml()
+
+
+@pytest.fixture(scope="module")
+def humans(exo):
+    return {name: HumanMotion.from_paper(exo, name, duration=0.05) for name in ("LSP", "DSP")}
+
+
+def _rel(a, b) -> float:
+    """max |a - b| relative to the scale of b (at least 1e-300)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
+
+def _assert_state_close(plant, a, b, what):
+    L = plant.layout
+    names = BLOCKS + (("x_v", "xdot_v") if L.valve_dynamics else ())
+    for name in names:
+        sl = getattr(L, name)
+        err = _rel(a[sl], b[sl])
+        assert err <= RTOL, f"{what}, block {name}: fast vs reference relative error {err:.2e}"
+
+
+def _plants(exo, hyd, phase, human, targets, **kwargs):
+    fast = sim.Plant(exo, hyd, phase, human=human, contact_targets=targets, **kwargs)
+    ref = sim.Plant(exo, hyd, phase, human=human, contact_targets=targets, fast=False, **kwargs)
+    return fast, ref
+
+
+def _random_state(plant, q, v, rng):
+    x = sim.static_initial_state(plant, q, v)
+    L = plant.layout
+    x[L.P1] += rng.normal(scale=3e5, size=6)  # off equilibrium: nonzero pressure rates
+    x[L.P2] += rng.normal(scale=3e5, size=6)
+    if L.valve_dynamics:
+        x[L.x_v] = rng.uniform(-12.0, 12.0, 6)  # beyond the end stops too
+        x[L.xdot_v] = rng.normal(scale=50.0, size=6)
+    return x
+
+
+# ----------------------------------------------------------------------------- single evaluations
+@pytest.mark.parametrize("phase", P.ALL_PHASES, ids=lambda p: p.name)
+@pytest.mark.parametrize("with_human", [True, False], ids=["human", "no-human"])
+def test_derivative_matches_reference(exo, hyd, humans, rng, phase, with_human):
+    """Plant.derivative (and its outputs) at random consistent states: fast == reference to 1e-9."""
+    human = humans["DSP" if phase is P.DSP else "LSP"] if with_human else None
+    for trial in range(3):
+        q, v, targets = consistent_state(exo, phase, rng)
+        fast, ref = _plants(exo, hyd, phase, human, targets)
+        x = _random_state(fast, q, v, rng)
+        u = rng.uniform(-12.0, 12.0, 6)  # beyond the saturation too
+        t = float(rng.choice([0.0, 0.0013, 0.02, 0.01234567]))  # on and off the human's grid
+        out_f, out_r = {}, {}
+        dx_f = fast.derivative(t, x, u, out_f)
+        dx_r = ref.derivative(t, x, u, out_r)
+        _assert_state_close(fast, dx_f, dx_r, f"{phase.name} trial {trial} derivative")
+        for key in ("tau", "F_hm", "F_L", "F_R"):
+            err = _rel(out_f[key], out_r[key])
+            assert err <= RTOL, f"{phase.name}: output {key} relative error {err:.2e}"
+        if with_human:
+            np.testing.assert_array_equal(out_f["x_h"], out_r["x_h"])
+        else:
+            assert out_f["x_h"] is None and out_r["x_h"] is None
+        df, dr = out_f["dynamics"], out_r["dynamics"]
+        assert _rel(df.qdd, dr.qdd) <= RTOL
+        assert _rel(df.contact_forces, dr.contact_forces) <= RTOL
+        assert df.by_contact.keys() == dr.by_contact.keys()
+        for frame in dr.by_contact:
+            assert _rel(df.by_contact[frame], dr.by_contact[frame]) <= RTOL
+
+
+@pytest.mark.parametrize("phase", [P.LSP, P.DSP, P.RHS], ids=lambda p: p.name)
+def test_rk4_step_matches_reference(exo, hyd, humans, rng, phase):
+    """One RK4 step: the fused stage updates give the reference's step to 1e-9."""
+    human = humans["DSP" if phase is P.DSP else "LSP"]
+    q, v, targets = consistent_state(exo, phase, rng)
+    fast, ref = _plants(exo, hyd, phase, human, targets)
+    x = _random_state(fast, q, v, rng)
+    x_before = x.copy()
+    a = fast.rk4_step(0.001, x, U_OPEN, 1e-4)
+    b = ref.rk4_step(0.001, x, U_OPEN, 1e-4)
+    np.testing.assert_array_equal(x, x_before)  # the input state is not touched
+    _assert_state_close(fast, a, b, f"{phase.name} rk4 step")
+
+
+def test_valve_dynamics_and_damping_match_reference(exo, hyd, humans, rng):
+    """The second-order valve states and a damped interface take the same values on both paths."""
+    hyd_v = hyd.with_changes(valve_dynamics=True)
+    iface = InterfaceParameters.uniform(1e4, 500.0, 80.0, 3.0)
+    q, v, targets = consistent_state(exo, P.LSP, rng)
+    fast, ref = _plants(exo, hyd_v, P.LSP, humans["LSP"], targets, interface=iface)
+    assert fast.layout.size == 42
+    x = _random_state(fast, q, v, rng)
+    _assert_state_close(fast, fast.derivative(0.002, x, U_OPEN), ref.derivative(0.002, x, U_OPEN), "valve")
+    _assert_state_close(
+        fast, fast.rk4_step(0.002, x, U_OPEN, 1e-4), ref.rk4_step(0.002, x, U_OPEN, 1e-4), "valve rk4"
+    )
+
+
+@pytest.mark.parametrize("phase", P.ALL_PHASES, ids=lambda p: p.name)
+def test_interaction_and_constraint_residual_match_reference(exo, hyd, humans, rng, phase):
+    """Plant.interaction and Plant.constraint_residual (used every step by simulate)."""
+    q, v, targets = consistent_state(exo, phase, rng)
+    fast, ref = _plants(exo, hyd, phase, humans["LSP"], targets)
+    F_f, xh_f = fast.interaction(0.003, q, v)
+    F_r, xh_r = ref.interaction(0.003, q, v)
+    assert _rel(F_f, F_r) <= RTOL
+    np.testing.assert_array_equal(xh_f, xh_r)
+    x = sim.static_initial_state(fast, q, v)
+    for _ in range(3):
+        y = x.copy()
+        y[:18] += rng.normal(scale=1e-4, size=18)  # off the constraints
+        (p_f, v_f), (p_r, v_r) = fast.constraint_residual(y), ref.constraint_residual(y)
+        assert abs(p_f - p_r) <= RTOL * p_r and abs(v_f - v_r) <= RTOL * v_r
+
+
+def test_hydraulic_kernel_matches_public_functions(hyd, rng):
+    """The compiled hydraulics (one pass) == joint_torques + friction_torques, pressure_derivatives."""
+    for _ in range(20):
+        qj = rng.uniform(hyd.lower_limits, hyd.upper_limits)
+        vj = rng.normal(scale=2.0, size=6)
+        P1 = rng.uniform(-1e5, 8e6, 6)  # beyond [P_r, P_s] too (signed square root)
+        P2 = rng.uniform(-1e5, 8e6, 6)
+        x_v = rng.uniform(-15.0, 15.0, 6)
+        tau, P1_dot, P2_dot = hy._fast_rates(hyd, qj, vj, P1, P2, x_v)
+        ref = hy.pressure_derivatives(hyd, qj, vj, P1, P2, x_v)
+        tau_ref = hy.joint_torques(hyd, qj, P1, P2) + hy.friction_torques(hyd, qj, vj)
+        assert _rel(tau, tau_ref) <= 1e-12
+        assert _rel(P1_dot, ref.P1_dot) <= 1e-12 and _rel(P2_dot, ref.P2_dot) <= 1e-12
+
+
+# ----------------------------------------------------------------------------- failures
+def test_non_finite_state_raises_the_reference_error(exo, hyd, humans, rng):
+    """A NaN in the state: the fast path hands over to the reference, which raises as before."""
+    q, v, targets = consistent_state(exo, P.LSP, rng)
+    for human in (humans["LSP"], None):
+        fast, ref = _plants(exo, hyd, P.LSP, human, targets)
+        x = sim.static_initial_state(fast, q, v)
+        x[10] = np.nan
+        errors = []
+        for plant in (fast, ref):
+            with pytest.raises(exo_pin.ExoPinError) as info:
+                plant.derivative(0.0, x, U_OPEN)
+            errors.append((type(info.value), str(info.value)))
+        assert errors[0] == errors[1]
+
+
+def test_unsupported_setups_take_the_reference_path(exo, hyd, humans, rng):
+    """A disturbance (not supported yet) raises the same error on both paths."""
+    q, v, targets = consistent_state(exo, P.LSP, rng)
+    plant = sim.Plant(exo, hyd, P.LSP, human=humans["LSP"], contact_targets=targets, disturbance=np.zeros)
+    x = sim.static_initial_state(plant, q, v)
+    with pytest.raises(exo_pin.ParameterError, match="disturbances are not supported"):
+        plant.rk4_step(0.0, x, U_OPEN, 1e-4)
+
+
+# ----------------------------------------------------------------------------- full runs
+class _Constant:
+    name = "constant"
+
+    def __init__(self, u):
+        self.u = np.asarray(u, dtype=float)
+
+    def reset(self, context):
+        pass
+
+    def step(self, t, measurement):
+        return self.u
+
+    def signals(self):
+        return {}
+
+
+def _run(exo, hyd, human, fast: bool, u, duration=0.02):
+    plant = sim.Plant(exo, hyd, human.phase, human=human, fast=fast)
+    h0 = human.at(0.0)
+    x0 = sim.static_initial_state(plant, np.array(h0.q), np.array(h0.v))
+    opts = sim.SimulationOptions(duration=duration, progress=False)
+    return sim.simulate(plant, _Constant(u), x0, opts)
+
+
+@pytest.mark.parametrize("name", ["LSP", "DSP"])
+def test_short_run_logs_match_reference(exo, hyd, humans, name):
+    """0.02 s of simulate with a constant valve command and the human attached: the fast and
+    reference logs agree to 1e-9 (relative to each signal's scale)."""
+    u = 0.5 * U_OPEN
+    fast = _run(exo, hyd, humans[name], True, u)
+    ref = _run(exo, hyd, humans[name], False, u)
+    assert fast.log.n == ref.log.n == 200
+    assert fast.log.names == ref.log.names
+    for key in ref.log.names:
+        a, b = fast.log[key], ref.log[key]
+        if key == "constraint_residual":  # round-off itself: compare absolutely
+            assert np.nanmax(np.abs(a - b)) <= 1e-12
+            continue
+        if key == "phase":
+            np.testing.assert_array_equal(a, b)
+            continue
+        err = _rel(np.nan_to_num(a), np.nan_to_num(b))
+        assert err <= RTOL, f"{name}: log signal {key} relative error {err:.2e}"
+    _assert_state_close(sim.Plant(exo, hyd, humans[name].phase), fast.final_state, ref.final_state, "final")
+    assert np.abs(fast.final_state[:9] - humans[name].at(0.0).q).max() > 1e-5, "the run should move"
+
+
+def test_phase_switch_run_matches_reference(exo, hyd, rng):
+    """A run that switches LSP -> DSP (impact map, closure, new contacts): same log on both paths."""
+    q, _, _ = consistent_state(exo, P.DSP, rng, spread=0.0)
+
+    class SwitchAt:
+        def phase(self, t, plant, x):
+            return P.DSP if t >= 0.005 else plant.phase
+
+    logs = []
+    for fast in (True, False):
+        plant = sim.Plant(exo, hyd, P.LSP, fast=fast)
+        x0 = sim.static_initial_state(plant, q)
+        x0[plant.layout.v][6:] = [0.2, -0.3, 0.1]
+        opts = sim.SimulationOptions(duration=0.01, progress=False)
+        logs.append(sim.simulate(plant, _Constant(np.zeros(6)), x0, opts, supervisor=SwitchAt()).log)
+    np.testing.assert_array_equal(logs[0]["phase"], logs[1]["phase"])
+    for key in ("q", "v", "P1", "P2", "tau", "F_L", "F_R"):
+        err = _rel(logs[0][key], logs[1][key])
+        assert err <= RTOL, f"log signal {key} relative error {err:.2e}"
+
+
+def test_fast_path_follows_changes_to_the_plant(exo, hyd, humans, rng):
+    """Reassigning the human, the interface or a contact target is seen at the next call."""
+    q, v, targets = consistent_state(exo, P.LSP, rng)
+    fast, ref = _plants(exo, hyd, P.LSP, humans["LSP"], dict(targets))
+    x = _random_state(fast, q, v, rng)
+    fast.derivative(0.0, x, U_OPEN)  # fill the caches
+    for plant in (fast, ref):
+        plant.interface = InterfaceParameters.uniform(2e4, 100.0)
+    _assert_state_close(fast, fast.derivative(0.0, x, U_OPEN), ref.derivative(0.0, x, U_OPEN), "interface")
+    for plant in (fast, ref):
+        plant.human = None
+    _assert_state_close(fast, fast.derivative(0.0, x, U_OPEN), ref.derivative(0.0, x, U_OPEN), "no human")
+    y = x.copy()
+    y[:18] += 1e-5
+    for plant in (fast, ref):  # an SE3 target changed in place
+        plant.contact_targets["l_sole"].translation = plant.contact_targets["l_sole"].translation + 1e-3
+    (p_f, v_f), (p_r, v_r) = fast.constraint_residual(y), ref.constraint_residual(y)
+    assert abs(p_f - p_r) <= RTOL * p_r and abs(v_f - v_r) <= RTOL * v_r
+
+
+def test_exo_interaction_state_is_unchanged(exo, rng):
+    """exo_interaction_state (compiled copy of the entries) equals the placements and LWA
+    velocities read directly from Pinocchio, bit for bit."""
+    import pinocchio as pin
+
+    from exo_pin.interface import exo_interaction_state
+    from exo_pin.model import INTERACTION_FRAMES
+
+    for _ in range(20):
+        q = exo.configuration(rng.uniform(-1.5, 1.5, 6), base=rng.uniform(-2.0, 2.0, 3))
+        v = rng.normal(size=9)
+        state = exo_interaction_state(exo, q, v)
+        pin.forwardKinematics(exo.model, exo.data, q, v)
+        for k, name in enumerate(INTERACTION_FRAMES):
+            fid = exo.frame_id(name)
+            M = pin.updateFramePlacement(exo.model, exo.data, fid)
+            w = pin.getFrameVelocity(exo.model, exo.data, fid, pin.LOCAL_WORLD_ALIGNED).vector
+            R = M.rotation
+            expected = [M.translation[0], M.translation[1], math.atan2(R[1, 0], R[0, 0])]
+            np.testing.assert_array_equal(state.poses[3 * k : 3 * k + 3], expected)
+            np.testing.assert_array_equal(state.velocities[3 * k : 3 * k + 3], w[[0, 1, 5]])
