@@ -4,5 +4,5 @@
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh" ""
 cd "$ROOT"
-if [ "$#" -eq 0 ]; then set -- info; fi
+if [ "$#" -eq 0 ]; then set -- reproduce; fi
 "$VENV/bin/exo-pin" "$@"

@@ -21,8 +21,8 @@ Choices the paper leaves open (DESIGN.md section 7), made here:
   same loop shape for any stiffness.
 - x_msn = k_s z1 (smooth robust term, a linear gain on top of K1; default 0).
 - Only Delta1n adapts (the paper: "only Delta1n is selected to be adapted"); K_f is nominal.
-- invkine: one Newton step per sample (warm-started; more while the residual exceeds 1e-6,
-  after which one step leaves ~1e-12 by quadratic convergence) on
+- invkine: one Newton step per sample (warm-started; more while the residual exceeds 1e-4,
+  after which one step leaves < 1e-8 by quadratic convergence) on
   the square system [locked contact rows; controlled components] = [held poses; x_m] in all
   nine coordinates, so the dependent coordinates close at the same time — no closed form
   is needed, and the same code serves every phase.
@@ -203,7 +203,7 @@ class ForceIntentInference:
                     f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q
                 ) from None
             q = pin.integrate(model, q, dq)
-            if res <= 1e-6:  # quadratic convergence: the step leaves ~res^2, no need to re-check
+            if res <= 1e-4:  # quadratic convergence: the step leaves ~res^2 (< 1e-8), no need to re-check
                 return q
         return q
 
