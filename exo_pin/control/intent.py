@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from .. import constrained
 from ..exceptions import ClosureError
@@ -196,12 +197,9 @@ class ForceIntentInference:
             res = float(np.abs(r).max())
             if res <= tol:
                 return q
-            try:
-                dq = np.linalg.solve(J, -r)
-            except np.linalg.LinAlgError:
-                raise ClosureError(
-                    f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q
-                ) from None
+            _, _, dq, info = _dgesv(J, -r)  # LAPACK directly: numpy's solve costs ~5x more here
+            if info != 0:
+                raise ClosureError(f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q)
             q = pin.integrate(model, q, dq)
             if res <= 1e-4:  # quadratic convergence: the step leaves ~res^2 (< 1e-8), no need to re-check
                 return q
