@@ -68,7 +68,7 @@ def test_every_shipped_scenario_loads():
         assert s.interface.stiffness_translational_N_per_m == 1e3
         assert s.interface.stiffness_rotational_Nm_per_rad == 50.0
         damping = (s.interface.damping_translational_Ns_per_m, s.interface.damping_rotational_Nms_per_rad)
-        assert damping == ((100.0, 5.0) if k == 4 else (0.0, 0.0))
+        assert damping == ((10.0, 0.5) if k == 4 else (0.0, 0.0))
         if k == 3:
             assert s.payload == S.PayloadSpec("r_shank", 2.72, (0.0, -0.2, 0.0))
         else:
@@ -256,7 +256,7 @@ def test_build_run_puts_modelling_errors_in_the_plant_only(exo):
 
     s4 = S.load_scenario(S.find_scenario("set4_dsp"), ["duration_s=0.01"])
     run = S.build_run(s4, "FARC+C1", exo=exo)
-    assert run.plant.interface.damping[0] == 100.0 and run.plant.interface.damping[2] == 5.0
+    assert run.plant.interface.damping[0] == 10.0 and run.plant.interface.damping[2] == 0.5
     assert np.all(run.controller.high.interface.damping == 0.0)
     assert run.controller.high.interface.stiffness[0] == 1e3
     assert run.plant.exo is exo
