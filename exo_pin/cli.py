@@ -107,6 +107,32 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 1 if result.failed else 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import load_sweep, run_sweep
+
+    spec = load_sweep(args.spec)
+    out = Path(args.out) if args.out else Path("out") / f"sweep-{Path(args.spec).stem}"
+    result = run_sweep(
+        spec,
+        out,
+        backend=args.backend,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=args.progress,
+        echo=None if args.progress else _echo,
+    )
+    if result.figure_error:
+        print(f"exo-pin: sweep: {result.figure_error}", file=sys.stderr)
+    n_failed = len(result.failed_ids)
+    print(
+        f"wrote {result.results_path} ({len(result.runs)} runs: {len(result.ran)} ran, "
+        f"{len(result.skipped)} from before, {n_failed} failed), {result.json_path}"
+        + (f" and {result.figure_path}" if result.figure_path else "")
+        + f" in {result.wall_time_s:.0f} s"
+    )
+    return 1 if result.failed or result.figure_error else 0
+
+
 def _echo(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -203,6 +229,39 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rep.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     rep.set_defaults(func=_cmd_reproduce)
+
+    swp = sub.add_parser(
+        "sweep",
+        help="run a parameter sweep of a scenario (grid or random) on a process pool or dask",
+        description="Run every (parameter values, controller) of a sweep spec (TOML: scenario, controllers, "
+        "mode = grid|random, [parameters] of dotted scenario keys; see exo_pin.sweep). Writes DIR/results.csv "
+        "(one row per run, updated after every run), DIR/sweep.json and DIR/summary.png; re-running skips "
+        "the runs already in DIR/results.csv.",
+        epilog="Example: exo-pin sweep sweeps/example.toml --workers 2 --out out/sweep-example",
+    )
+    swp.add_argument("spec", metavar="SPEC.toml", help="the sweep spec")
+    swp.add_argument(
+        "--backend",
+        choices=("local", "dask"),
+        default="local",
+        help="local process pool (default) or dask.distributed",
+    )
+    swp.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="dask: an existing scheduler (e.g. tcp://host:8786); default a LocalCluster of --workers",
+    )
+    swp.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help=f"worker processes (default: the number of CPUs, {os.cpu_count()} here)",
+    )
+    swp.add_argument("--out", metavar="DIR", default=None, help="output folder (default: out/sweep-<spec>)")
+    swp.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    swp.set_defaults(func=_cmd_sweep)
     return parser
 
 
