@@ -45,3 +45,26 @@ def positive(name: str, value) -> float:
     if not np.isfinite(x) or x <= 0.0:
         raise ParameterError(f"{name}: expected a positive number, got {value!r}")
     return x
+
+
+def gains(owner: str, name: str, value, *, size: int | None = None, allow_zero: bool = True) -> None:
+    """Check a gain: finite, >= 0 (or > 0), scalar or of length ``size``; ParameterError naming it."""
+    from .exceptions import ParameterError
+
+    arr = np.atleast_1d(np.asarray(value, dtype=float)) if _is_numeric(value) else None
+    if arr is None or not np.isfinite(arr).all():
+        raise ParameterError(f"{owner}.{name}: expected finite number(s), got {value!r}")
+    if size is not None and arr.size not in (1, size):
+        raise ParameterError(f"{owner}.{name}: expected {size} values, got {arr.size}")
+    bad = arr < 0.0 if allow_zero else arr <= 0.0
+    if bad.any():
+        expected = "values >= 0" if allow_zero else "positive values"
+        raise ParameterError(f"{owner}.{name}: expected {expected}, got {value!r}")
+
+
+def _is_numeric(value) -> bool:
+    try:
+        np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return True

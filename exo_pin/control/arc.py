@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import constrained
+from .. import _validate, constrained
 from .._kernels.arc import arc_after_allocation, arc_before_allocation
 from ..hydraulics import _length_and_arm, _volumes
 from ..phases import Phase
@@ -77,6 +77,25 @@ class ARCGains:
     disturbance_bound: float = 200.0
     pressure_disturbance_bound: float = 1e7
     allocation: str = "auto"
+
+    def __post_init__(self):
+        for name in (
+            "K2",
+            "K3",
+            "K4",
+            "observer_bandwidth",
+            "disturbance_bound",
+            "pressure_disturbance_bound",
+        ):
+            _validate.gains("ARCGains", name, getattr(self, name), allow_zero=False)
+        for name in ("disturbance_rate", "pressure_disturbance_rate"):
+            _validate.gains("ARCGains", name, getattr(self, name))
+        if self.allocation not in ("auto", "square", "ratio", "qp"):
+            from ..exceptions import ParameterError
+
+            raise ParameterError(
+                f"ARCGains.allocation: expected 'auto', 'square', 'ratio' or 'qp', got {self.allocation!r}"
+            )
 
     @classmethod
     def paper(cls, phase_name: str) -> ARCGains:

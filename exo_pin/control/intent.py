@@ -45,7 +45,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dgesv as _dgesv
 
-from .. import constrained
+from .. import _validate, constrained
 from ..exceptions import ClosureError
 from ..interface import InterfaceParameters, exo_interaction_state, wrap_angle
 from ..phases import Phase
@@ -76,6 +76,15 @@ class FARCGains:
     k_s: float = 0.0
     differentiator_bandwidth: float = 100.0
     delta_bound: float = 1.0
+
+    def __post_init__(self):
+        _validate.gains("FARCGains", "K1", self.K1, size=9, allow_zero=False)
+        _validate.gains("FARCGains", "gamma", self.gamma, size=9)
+        _validate.gains("FARCGains", "k_s", self.k_s)
+        _validate.gains(
+            "FARCGains", "differentiator_bandwidth", self.differentiator_bandwidth, allow_zero=False
+        )
+        _validate.gains("FARCGains", "delta_bound", self.delta_bound, allow_zero=False)
 
     @classmethod
     def paper(cls, phase_name: str, low_level: str) -> FARCGains:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import _validate
 from ..hydraulics import moment_arm
 from .controller import ControllerContext, DesiredMotion, Measurement
 from .differentiator import FilteredDifference
@@ -39,6 +40,12 @@ class PIDGains:
     kd: tuple[float, ...] = (30.0, 30.0, 20.0, 20.0, 15.0, 15.0)
     vf: tuple[float, ...] = (0.1,) * 6
     velocity_filter_hz: float = 50.0
+
+    def __post_init__(self):
+        _validate.gains("PIDGains", "kp", self.kp, size=6, allow_zero=False)
+        for name in ("ki", "kd", "vf"):
+            _validate.gains("PIDGains", name, getattr(self, name), size=6)
+        _validate.gains("PIDGains", "velocity_filter_hz", self.velocity_filter_hz, allow_zero=False)
 
     @classmethod
     def paper(cls, phase_name: str) -> PIDGains:
