@@ -243,3 +243,51 @@ def test_progress_bar_shows_when_asked(exo, hyd, capsys):
         plant, ConstantCommand(np.zeros(6)), x0, sim.SimulationOptions(duration=0.002, progress=True)
     )
     assert "simulating" in capsys.readouterr().err
+
+
+def test_closure_failure_stops_with_partial_log(exo, hyd, rng, tmp_path):
+    """A closure that cannot converge during a run (the right sole's hold moved 2 m away, drift
+    check disabled so the projection runs): a SimulationError naming the closure error, log kept."""
+    q, _, _ = consistent_state(exo, P.DSP, rng, spread=0.0)
+    plant = sim.Plant(exo, hyd, P.DSP)
+    x0 = sim.static_initial_state(plant, q)
+
+    class MoveTheHold(ConstantCommand):
+        def step(self, t, measurement):
+            if t >= 0.002:
+                plant.contact_targets["r_sole"] = exo_pin.constrained.planar_target(2.0, 0.0, 0.0)
+            return self.u
+
+    opts = sim.SimulationOptions(duration=0.01, max_constraint_residual=1e9, progress=False)
+    with pytest.raises(sim.SimulationError, match=r"UnreachableStanceError at t=0\.00") as info:
+        sim.simulate(plant, MoveTheHold(np.zeros(6)), x0, opts, out_dir=tmp_path)
+    _check_partial_log(tmp_path, info.value)
+
+
+def test_qp_failure_stops_with_partial_log(exo, hyd, rng, tmp_path):
+    """A torque-allocation QP that fails inside the controller (an infeasible virtual torque):
+    the run stops with a SimulationError naming AllocationError and keeps the log."""
+    from exo_pin.control.allocation import QPAllocator
+
+    q, _, _ = consistent_state(exo, P.RHS, rng, spread=0.0)
+    red = exo_pin.constrained.reduced_model(exo, P.RHS, q, np.zeros(9))
+    h = hy.moment_arm(hyd, q[3:])
+    qp = QPAllocator(hyd, 4)
+    plant = sim.Plant(exo, hyd, P.RHS)
+    x0 = sim.static_initial_state(plant, q)
+
+    class AllocatesTooMuch(ConstantCommand):
+        def step(self, t, measurement):
+            if t >= 0.002:
+                qp.solve(red.B, h, np.full(4, 1e5))  # 100 kN m: beyond every cylinder
+            return self.u
+
+    with pytest.raises(sim.SimulationError, match=r"AllocationError at t=0\.00") as info:
+        sim.simulate(
+            plant,
+            AllocatesTooMuch(np.zeros(6)),
+            x0,
+            sim.SimulationOptions(duration=0.01, progress=False),
+            out_dir=tmp_path,
+        )
+    _check_partial_log(tmp_path, info.value)
