@@ -40,3 +40,21 @@ def consistent_state(exo, phase: Phase, rng: np.random.Generator, spread: float 
     q = constrained.solve_closure(exo, phase, q, targets).q
     v = constrained.project_velocity(exo, phase, q, rng.uniform(-1.0, 1.0, 9))
     return q, v, targets
+
+
+class ConstantCommand:
+    """Open-loop test controller: the same valve voltages [V] (6,) at every sample."""
+
+    name = "constant"
+
+    def __init__(self, u):
+        self.u = np.asarray(u, dtype=float)
+
+    def reset(self, context):
+        pass
+
+    def step(self, t, measurement):
+        return self.u
+
+    def signals(self):
+        return {}

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from phase_states import consistent_state
+from phase_states import ConstantCommand, consistent_state
 
 import exo_pin
 from exo_pin import hydraulics as hy
@@ -185,28 +185,12 @@ def test_unsupported_setups_take_the_reference_path(exo, hyd, humans, rng):
 
 
 # ----------------------------------------------------------------------------- full runs
-class _Constant:
-    name = "constant"
-
-    def __init__(self, u):
-        self.u = np.asarray(u, dtype=float)
-
-    def reset(self, context):
-        pass
-
-    def step(self, t, measurement):
-        return self.u
-
-    def signals(self):
-        return {}
-
-
 def _run(exo, hyd, human, fast: bool, u, duration=0.02):
     plant = sim.Plant(exo, hyd, human.phase, human=human, fast=fast)
     h0 = human.at(0.0)
     x0 = sim.static_initial_state(plant, np.array(h0.q), np.array(h0.v))
     opts = sim.SimulationOptions(duration=duration, progress=False)
-    return sim.simulate(plant, _Constant(u), x0, opts)
+    return sim.simulate(plant, ConstantCommand(u), x0, opts)
 
 
 @pytest.mark.parametrize("name", ["LSP", "DSP"])
@@ -246,7 +230,7 @@ def test_phase_switch_run_matches_reference(exo, hyd, rng):
         x0 = sim.static_initial_state(plant, q)
         x0[plant.layout.v][6:] = [0.2, -0.3, 0.1]
         opts = sim.SimulationOptions(duration=0.01, progress=False)
-        logs.append(sim.simulate(plant, _Constant(np.zeros(6)), x0, opts, supervisor=SwitchAt()).log)
+        logs.append(sim.simulate(plant, ConstantCommand(np.zeros(6)), x0, opts, supervisor=SwitchAt()).log)
     np.testing.assert_array_equal(logs[0]["phase"], logs[1]["phase"])
     for key in ("q", "v", "P1", "P2", "tau", "F_L", "F_R"):
         err = _rel(logs[0][key], logs[1][key])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from phase_states import STANCE, consistent_state
+from phase_states import STANCE, ConstantCommand, consistent_state
 from scipy.integrate import solve_ivp
 
 import exo_pin
@@ -23,24 +23,6 @@ def _lsp_plant(exo, hyd, human=None):
     plant = sim.Plant(exo, hyd, P.LSP, human=human)
     x0 = sim.static_initial_state(plant, exo.configuration(STANCE))
     return plant, x0
-
-
-class ConstantCommand:
-    """Open loop: the same valve voltages at every sample."""
-
-    name = "constant"
-
-    def __init__(self, u):
-        self.u = np.asarray(u, dtype=float)
-
-    def reset(self, context):
-        pass
-
-    def step(self, t, measurement):
-        return self.u
-
-    def signals(self):
-        return {}
 
 
 class Scripted(ConstantCommand):
