@@ -50,6 +50,7 @@ import pinocchio as pin
 from numba import njit
 from proxsuite import proxqp
 
+from .._kernels.reduction import invert_small
 from ..exceptions import ExoPinError, ParameterError, ShapeError, SingularConstraintError
 from ..hydraulics import HydraulicParameters
 
@@ -153,49 +154,29 @@ def _inverse_equilibrated(A):
 
     The rows are equilibrated first (A = D A_s, each row of A_s has max |entry| 1);
     ``cond = n max|A_s^-1|``, a scale-free condition estimate (inf when a pivot vanishes).
+    The elimination is :func:`exo_pin._kernels.reduction.invert_small`.
     """
     n = A.shape[0]
-    W = np.empty((n, n))
-    X = np.zeros((n, n))
+    A_s = np.empty((n, n))
     s = np.empty(n)
     for i in range(n):
         m = 0.0
         for j in range(n):
             m = max(m, abs(A[i, j]))
         if not m > 0.0:  # zero row (or NaN)
-            return X, np.inf
+            return np.zeros((n, n)), np.inf
         s[i] = m
         for j in range(n):
-            W[i, j] = A[i, j] / m
-        X[i, i] = 1.0 / m  # Gauss-Jordan on [A_s | D^-1] ends at [I | A_s^-1 D^-1] = [I | A^-1]
-    for col in range(n):
-        p = col
-        best = abs(W[col, col])
-        for r in range(col + 1, n):
-            if abs(W[r, col]) > best:
-                best = abs(W[r, col])
-                p = r
-        if best == 0.0:
-            return X, np.inf
-        if p != col:
-            for j in range(n):
-                W[col, j], W[p, j] = W[p, j], W[col, j]
-                X[col, j], X[p, j] = X[p, j], X[col, j]
-        inv_pivot = 1.0 / W[col, col]
-        for j in range(n):
-            W[col, j] *= inv_pivot
-            X[col, j] *= inv_pivot
-        for r in range(n):
-            if r != col:
-                f = W[r, col]
-                if f != 0.0:
-                    for j in range(n):
-                        W[r, j] -= f * W[col, j]
-                        X[r, j] -= f * X[col, j]
+            A_s[i, j] = A[i, j] / m
+    X_s, ok = invert_small(A_s)
+    if not ok:
+        return X_s, np.inf
+    X = np.empty((n, n))
     big = 0.0
     for i in range(n):
         for j in range(n):
-            big = max(big, abs(X[i, j]) * s[j])  # (A_s^-1)_ij = (A^-1)_ij s_j
+            X[i, j] = X_s[i, j] / s[j]  # A^-1 = A_s^-1 D^-1
+            big = max(big, abs(X_s[i, j]))
     return X, n * big
 
 
