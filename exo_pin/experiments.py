@@ -373,16 +373,21 @@ DEVIATIONS: tuple[str, ...] = (
     "DESIGN.md's assumed 1e4 N/m and 500 N m/rad: with 1e4 N/m the PID-based FARC+C1 runs end in "
     "chamber-pressure faults within 0.3 s (the interaction force is about K times the tracking lag and "
     "exceeds the knee cylinders' capacity).",
-    "C1 gains: the paper's K_p and K_I, but K_d = 0 and V_f = 1.5 V s/rad instead of K_d = 15-30 and "
-    "V_f = 0.1: with the paper's K_d our lightly damped hydraulic mode (~9 Hz) is destabilised and the "
-    "pressures leave their range within 0.05 s (exo_pin.control.presets).",
+    "C1 gains: the paper's K_p and K_I with K_d = 0 in single support, V_f = 0 plus a cylinder-based "
+    "feed-forward at half the nominal inverse flow gain; in double support flow-normalised gains "
+    "(K_p = 10 1/s, K_I = 0, full feed-forward). With the paper's K_d our lightly damped hydraulic mode "
+    "(~9 Hz) is destabilised within 0.05 s; a constant V_f or integral action in double support loads "
+    "the closed chain against itself until a chamber empties (exo_pin.control.presets).",
+    "C2: Delta3 adaptation (Eq. 44) at rate 2000 instead of the paper's zero rates: with zero rates the "
+    "unmodelled Set 3 load changes FARC+C2's LSP back force more than FARC+C1's (exo_pin.control.presets).",
     "FARC force-loop rate K1 = 20 rad/s over C1 and 200 rad/s over C2 instead of the paper's 4 and 8 "
     "(read as K1/K_f); with the paper's rates the forces grow past the knee cylinders' capacity "
     "(exo_pin.control.presets). Differentiator bandwidth 300 rad/s (C1) and 1500 rad/s (C2).",
     "Set 3: the 2.72 kg mass sits at mid-shank, 0.2 m below the right knee (the paper does not say "
     "where); plant only, the controller keeps the nominal model.",
-    "Set 4: B_hm = 100 N s/m translational and 5 N m s/rad rotational (the paper gives no value); "
-    "plant only, the controller's nominal interface has no damping.",
+    "Set 4: B_hm = 10 N s/m translational and 0.5 N m s/rad rotational (the paper gives no value; "
+    "at 100 N s/m FARC's damping loop, gain K1 B_hm / K, is unstable for both controllers); plant only, "
+    "the controller's nominal interface has no damping.",
     "Durations: 8 s (two periods of the paper's 4 s sinusoids), metrics over the steady window from "
     "4 s; --quick: 1 s, window from 0.5 s. Plant step and controller period 1e-4 s, logs at 1 kHz.",
     "DSP stance: left sole at (0, 0, 0), right sole at (0.10, 0, 0) (DESIGN.md section 9).",

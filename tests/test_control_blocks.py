@@ -391,3 +391,71 @@ def test_qp_extra_inequalities_are_enforced(exo, params):
     a = al.QPAllocator(params).solve(red.B, h, tau_d, extra_inequalities=(C, [-np.inf], [limit]))
     assert s * a.P_Ld[i] <= limit * (1 + 1e-6) and s * a.P_Ld[i] >= limit * (1 - 1e-6)
     assert _rel(a.residual(red.B, h, tau_d), tau_d) < 1e-8
+
+
+def _pid_context(exo, hyd, phase_name="LSP"):
+    from exo_pin.control.controller import ControllerContext, Measurement
+
+    phase = phases.phase_by_name(phase_name)
+    q, _, _ = consistent_state(exo, phase, np.random.default_rng(3))
+    m = Measurement(0.0, q, np.full(6, 3e6), np.full(6, 3e6), np.zeros(9), phase.foot_switches, phase)
+    return ControllerContext(exo, hyd, phase, 1e-4, m, {}), m
+
+
+def test_pid_flow_normalized_asks_each_cylinder_for_the_commanded_speed(exo):
+    """With flow_normalized, the nominal flow of every valve's voltage moves its cylinder at
+    (dx_L/dq) w for the joint-velocity command w = -kp z2 + vf q_d' (K_I = K_d = 0): extension
+    through the cap area, retraction through the rod side, to round-off."""
+    from exo_pin.control.controller import DesiredMotion
+    from exo_pin.control.pid import PIDGains, PIDLowLevel
+
+    hyd = hy.HydraulicParameters.from_toml()
+    gains = PIDGains(kp=(7.0,) * 6, ki=(0.0,) * 6, kd=(0.0,) * 6, vf=(0.8,) * 6, flow_normalized=True)
+    pid = PIDLowLevel(gains)
+    context, m = _pid_context(exo, hyd)
+    pid.reset(context)
+    q_d = m.q.copy()
+    q_d[3:] += np.array([0.01, -0.02, 0.015, -0.005, 0.02, -0.01])
+    v_d = np.zeros(9)
+    v_d[3:] = np.array([0.3, -0.2, 0.1, 0.25, -0.15, 0.05])
+    u = pid.command(0.0, m, DesiredMotion(q_d, v_d, np.zeros(9), None))
+    w = -7.0 * (m.q[3:] - q_d[3:]) + 0.8 * v_d[3:]
+    speed = hy.moment_arm(hyd, m.q[3:]) * w
+    nominal = hyd.flow_gain * np.sqrt(0.5 * (hyd.supply_pressure - hyd.return_pressure))
+    area = np.where(speed > 0, hyd.cap_area, hyd.rod_side_area)
+    np.testing.assert_allclose(nominal * u / area, speed, rtol=1e-12, atol=1e-15)
+
+
+def test_pid_gain_table_follows_the_phase(exo):
+    """A phase -> gains table: the double-support set in DSP, the default elsewhere, switched
+    when the measurement's phase changes (the integrator carries over)."""
+    from exo_pin.control.pid import PIDGains, PIDLowLevel
+
+    hyd = hy.HydraulicParameters.from_toml()
+    single, double = PIDGains(kp=(3.0,) * 6), PIDGains(kp=(9.0,) * 6, ki=(0.0,) * 6)
+    pid = PIDLowLevel({"DSP": double, "default": single})
+    context, m = _pid_context(exo, hyd, "LSP")
+    pid.reset(context)
+    assert pid.gains is single
+    m2 = m._replace(phase=phases.phase_by_name("DSP"))
+    from exo_pin.control.controller import DesiredMotion
+
+    pid.command(0.0, m2, DesiredMotion(m.q, np.zeros(9), np.zeros(9), None))
+    assert pid.gains is double
+    np.testing.assert_array_equal(pid.kp, np.full(6, 9.0))
+
+
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        ({"flow_normalized": True, "flow_feedforward": 0.5}, "flow_feedforward"),
+        ({"flow_normalized": "yes"}, "flow_normalized"),
+        ({"flow_feedforward": -1.0}, "flow_feedforward"),
+    ],
+)
+def test_pid_gains_reject_inconsistent_options(kwargs, needle):
+    from exo_pin.control.pid import PIDGains
+    from exo_pin.exceptions import ParameterError
+
+    with pytest.raises(ParameterError, match=needle):
+        PIDGains(**kwargs)

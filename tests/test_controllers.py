@@ -143,3 +143,23 @@ def test_c2_fast_path_matches_reference(exo, hyd, phase_name):
             u_fast, u_ref, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(u_ref).max()), err_msg=f"t={t}"
         )
         x = plant.rk4_step(t, x, u_ref, 1e-4)
+
+
+@pytest.mark.slow
+def test_c1_double_support_keeps_its_internal_load_periodic(exo, hyd):
+    """Set 1 DSP under C1 for 5.5 s: no fault, and the smallest chamber pressure of the second
+    period's first 1.5 s matches the first period's to 0.05 MPa. Six PIDs on the 3-DoF closed
+    chain can drift along its internal load (a constant V_f or K_I = 10 lowered that minimum by
+    ~0.7 MPa per period until the left-ankle cap chamber emptied); the flow-normalised gains of
+    the preset must not."""
+    res, _ = _run(exo, hyd, "DSP", "C1", duration=5.5)
+    log = res.log
+    t = log["t"]
+    P_min = np.minimum(log["P1"].min(axis=1), log["P2"].min(axis=1))
+    first = P_min[(t >= 0.5) & (t < 1.5)].min()
+    second = P_min[(t >= 4.5) & (t < 5.5)].min()
+    assert first > 2e5, f"C1 in DSP: chamber pressure down to {first:.3g} Pa in the first period"
+    assert abs(second - first) < 5e4, (
+        f"C1 in DSP: smallest chamber pressure {first:.4g} Pa in [0.5, 1.5) s but {second:.4g} Pa "
+        "one period later: the closed chain's internal load drifts"
+    )
