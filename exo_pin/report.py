@@ -383,6 +383,24 @@ def _run_rows(doc: Mapping[str, Any]) -> list[str]:
     return rows
 
 
+def _scale_remarks(doc: Mapping[str, Any], claims: Sequence[Claim]) -> list[str]:
+    """Sentences that put a claim that holds into proportion (the chatter's absolute size)."""
+    out = []
+    for c in claims:
+        if c.key != "d" or not c.holds:
+            continue
+        run4 = _run(doc, "set4", c.phase, "FARC+C1")
+        chatter, rms = _back(run4, "chatter"), _back(run4, "force_rms")
+        if not (math.isfinite(chatter) and math.isfinite(rms) and rms > 0.0):
+            continue
+        out.append(
+            f"({c.key}, {c.phase}) holds on the index, but FARC+C1's chatter is small in absolute terms: "
+            f"{_fmt(chatter * 1e3)} mN above 20 Hz on a back force of {_fmt(rms)} N RMS "
+            f"({_fmt(chatter / rms * 1e6)} ppm), far below the chattering the paper's Figs 11-12 show."
+        )
+    return out
+
+
 def render_report(doc: Mapping[str, Any]) -> str:
     """report.md for a reproduce metrics document (Markdown text)."""
     meta = doc.get("meta", {})
@@ -429,6 +447,10 @@ def render_report(doc: Mapping[str, Any]) -> str:
     if notes:
         lines += ["", "Where a claim does not hold in our model, or could not be evaluated:", ""]
         lines += [f"- ({c.key}, {c.phase}) {c.note}" for c in notes]
+    remarks = _scale_remarks(doc, claims)
+    if remarks:
+        lines += ["", "Remarks on scale:", ""]
+        lines += [f"- {r}" for r in remarks]
     lines += [
         "",
         "How each claim is decided: (a) C2's mean tracking RMS below C1's; (b) FARC+C2's back force RMS "
