@@ -1,0 +1,143 @@
+"""The benchmark suite (benchmarks/): its MuJoCo twin is the same multibody as our Pinocchio
+model. Structure and equivalence only: no timing is asserted (the machine is shared and noisy)."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import exo_pin
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import mujoco_model as MJ  # noqa: E402
+
+needs_mujoco = pytest.mark.skipif(
+    not MJ.mujoco_available(), reason="mujoco is not installed (pip install -e .[bench])"
+)
+
+#: Agreement of MuJoCo's and Pinocchio's terms [kg, kg m, kg m^2; N, N m].
+TOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def exo():
+    return exo_pin.ExoModel.from_urdf()
+
+
+@pytest.fixture(scope="module")
+def stance(exo):
+    """The DSP stance the benchmark welds (Set 2 DSP scenario, t = 0), shape (9,)."""
+    return MJ.stance_from_scenario(exo, ROOT / "scenarios" / "set2_dsp.toml")
+
+
+@pytest.fixture(scope="module")
+def twin(exo, stance):
+    pytest.importorskip("mujoco", reason="mujoco is not installed (pip install -e .[bench])")
+    return MJ.build_mujoco_exo(exo.model, stance)
+
+
+def _pin_mass_matrix(model, q):
+    M = pin.crba(model, model.createData(), q)
+    return np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+
+
+def _random_configurations(exo, n=6, seed=3):
+    rng = np.random.default_rng(seed)
+    lo = np.r_[-1.0, -1.0, -math.pi, exo.lower_limits]
+    hi = np.r_[1.0, 1.0, math.pi, exo.upper_limits]
+    return [rng.uniform(lo, hi) for _ in range(n)]
+
+
+# ----------------------------------------------------------------------------- the MuJoCo twin
+def test_mjcf_has_the_same_chain_without_mujoco(exo, stance):
+    """The MJCF text (built without mujoco) has the nine joints in Pinocchio's order, one body
+    per moving link with its mass, and both sole welds."""
+    xml = MJ.mjcf_from_pinocchio(exo.model, stance)
+    joints = [line.split('name="')[1].split('"')[0] for line in xml.splitlines() if "<joint " in line]
+    assert joints == list(exo.coordinate_names)
+    masses = [
+        float(line.split('mass="')[1].split('"')[0]) for line in xml.splitlines() if "<inertial " in line
+    ]
+    assert math.isclose(sum(masses), exo.total_mass(), rel_tol=1e-12)
+    assert xml.count("<weld ") == 2 and 'integrator="RK4"' in xml and 'timestep="0.0001"' in xml
+    assert 'gravity="0.0 -9.81 0.0"' in xml
+
+
+def test_mjcf_rejects_a_bad_stance(exo):
+    with pytest.raises(ValueError, match=r"stance_q: expected shape \(9,\)"):
+        MJ.mjcf_from_pinocchio(exo.model, np.zeros(8))
+
+
+@needs_mujoco
+def test_mujoco_mass_matrix_equals_crba(exo, twin):
+    """mj_mulM column by column (Pinocchio's joint order, mapped by name) equals crba at random
+    configurations, and the total mass is the same."""
+    import mujoco
+
+    assert twin.dofs.tolist() == list(range(9)), "the root joints and the chain keep Pinocchio's order"
+    assert math.isclose(mujoco.mj_getTotalmass(twin.model), exo.total_mass(), rel_tol=1e-12)
+    for q in _random_configurations(exo):
+        M_mj, M_pin = twin.mass_matrix(q), _pin_mass_matrix(exo.model, q)
+        err = np.abs(M_mj - M_pin).max()
+        assert err <= TOL, f"mass matrices differ by {err:.3g} at q = {q}"
+
+
+@needs_mujoco
+def test_mujoco_bias_at_rest_equals_generalized_gravity(exo, twin):
+    """qfrc_bias at zero velocity is G(q); at a random velocity it is nle(q, v) = C v + G."""
+    data = exo.model.createData()
+    rng = np.random.default_rng(4)
+    for q in _random_configurations(exo):
+        G = pin.computeGeneralizedGravity(exo.model, data, q)
+        err = np.abs(twin.bias(q) - G).max()
+        assert err <= TOL, f"gravity differs by {err:.3g} at q = {q}"
+        v = rng.uniform(-2, 2, 9)
+        nle = pin.nonLinearEffects(exo.model, data, q, v)
+        err = np.abs(twin.bias(q, v) - nle).max()
+        assert err <= TOL, f"bias forces differ from nle by {err:.3g} at q = {q}, v = {v}"
+
+
+@needs_mujoco
+def test_mujoco_welds_hold_the_soles_at_the_stance(exo, twin, stance):
+    """At the stance the weld residuals vanish and the sites sit on Pinocchio's frames; away
+    from it the welds are violated (they constrain something)."""
+    import mujoco
+
+    m, d = twin.model, twin.data
+    twin.set_state(stance)
+    mujoco.mj_forward(m, d)
+    assert d.nefc == 12, "two 6-row welds, nothing else (no contacts, no limits)"
+    assert np.abs(d.efc_pos[: d.nefc]).max() < 1e-12
+    data = exo.model.createData()
+    pin.framesForwardKinematics(exo.model, data, stance)
+    for name in MJ.SITE_FRAMES:
+        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
+        pos = data.oMf[exo.model.getFrameId(name)].translation
+        assert np.abs(d.site_xpos[sid] - pos).max() < 1e-12, name
+    twin.set_state(stance + 0.02)
+    mujoco.mj_forward(m, d)
+    assert np.abs(d.efc_pos[: d.nefc]).max() > 1e-3
+
+
+@needs_mujoco
+def test_mujoco_twin_follows_a_payload(exo, stance):
+    """The MJCF comes from the Pinocchio model, so a payload (Set 3) is in it too."""
+    heavy = exo.with_added_mass("r_shank", 2.72, (0.0, -0.2, 0.0))
+    twin = MJ.build_mujoco_exo(heavy.model, stance)
+    q = _random_configurations(exo, n=1, seed=9)[0]
+    assert np.abs(twin.mass_matrix(q) - _pin_mass_matrix(heavy.model, q)).max() <= TOL
+
+
+@needs_mujoco
+def test_mujoco_step_batch_stands_still(twin, stance):
+    """A timed batch starts at the stance and gravity is held: the state barely moves."""
+    assert MJ.rk4_step_batch(twin, 200) > 0
+    assert np.abs(twin.data.qpos[twin.dofs] - stance).max() < 1e-6
+    assert twin.data.time == pytest.approx(200 * 1e-4)
