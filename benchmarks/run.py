@@ -1,27 +1,40 @@
 """exo_pin benchmark suite: ``python benchmarks/run.py [--json FILE] [--quick]``.
 
-Each figure is a median per call with its 10-90 % spread, after warm-up, next to an anchor
-timed in the same run (the bare Pinocchio calls, ``pinocchio.constraintDynamics``), so the
-ratios mean something on a shared, noisy machine.
+Each figure is a median per call with its 10-90 % spread over repeated batches, after
+warm-up, next to an anchor timed in the same run and interleaved with it (the bare
+Pinocchio calls, ``pinocchio.constraintDynamics``, MuJoCo's RK4 step), so the ratios mean
+something on a shared, noisy machine. Then the controller tick (benchmarks/controller_tick.py),
+the FARC+C2 closed loop through the public pipeline (real-time factor), and the acceptance
+goals next to the measured figures. See benchmarks/README.md for what each figure is.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
+import os
+import platform
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+# Measure the checkout this file sits in, not whichever exo_pin the interpreter has installed.
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from timing import Timing, time_pair
+import mujoco_model as MJ
+from timing import Timing, summarize, time_pair
 
 import exo_pin
 from exo_pin import constrained as K
 from exo_pin import phases as P
 from exo_pin.model import REQUIRED_FRAMES
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def bench_terms(exo: exo_pin.ExoModel, q: np.ndarray, v: np.ndarray, reps: dict) -> dict:
@@ -64,7 +77,7 @@ def _pin_constraint_setup(exo, phase):
 
 def bench_phases(exo: exo_pin.ExoModel, reps: dict) -> dict:
     """reduced_model and forward_dynamics per phase, next to pinocchio.constraintDynamics (same state)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    sys.path.insert(0, str(ROOT / "tests"))
     from phase_states import consistent_state
 
     rng = np.random.default_rng(1)
@@ -90,9 +103,10 @@ def bench_phases(exo: exo_pin.ExoModel, reps: dict) -> dict:
     return out
 
 
-def bench_plant(exo: exo_pin.ExoModel, reps: dict, slow_reps: dict) -> dict:
+def bench_plant(exo: exo_pin.ExoModel, reps: dict, slow_reps: dict, mj: MJ.MujocoExo | None = None) -> dict:
     """One Plant.rk4_step (hydraulics, interface, human attached, KKT forward dynamics) per
-    phase, fast path and reference path, next to pinocchio.constraintDynamics on the same state.
+    phase, fast path and reference path, next to pinocchio.constraintDynamics on the same state,
+    and (``mj`` given) next to one MuJoCo RK4 step of the welded twin, interleaved.
 
     The state is the human's at t = 0 (the paper's Set 1 motion), so that the interface
     forces are realistic, with the chamber pressures holding it (static_initial_state).
@@ -136,23 +150,226 @@ def bench_plant(exo: exo_pin.ExoModel, reps: dict, slow_reps: dict) -> dict:
             "plant_derivative_reference": t_ref_der,
             "pin_constraint_dynamics": t_pin,
         }
+        if mj is not None:
+            out[name]["mujoco_rk4_step"] = _time_plant_vs_mujoco(plant, x, u, dt, mj, reps)
     return out
+
+
+def _time_plant_vs_mujoco(plant, x, u, dt, mj: MJ.MujocoExo, reps: dict) -> Timing:
+    """MuJoCo's mj_step interleaved with the plant step (the plant's figure of that pair is
+    dropped: the pair with constraintDynamics gives it). MuJoCo's state stands still in its
+    welds (gravity held by qfrc_applied, :func:`mujoco_model.rk4_step_batch`)."""
+    import mujoco
+
+    MJ.rk4_step_batch(mj, 1)  # reset to the stance at rest, gravity held
+    m, d = mj.model, mj.data
+    _, t_mj = time_pair(lambda: plant.rk4_step(0.001, x, u, dt), lambda: mujoco.mj_step(m, d), **reps)
+    return t_mj
+
+
+# ----------------------------------------------------------------------------- controller, closed loop
+def bench_controller_ticks(ticks: int, warmup: int) -> dict:
+    """Per-tick cost [µs] (median, p99) of FARC+C2 and FARC+C1 in LSP and DSP, from
+    benchmarks/controller_tick.py (each tick timed alone, the plant advancing between ticks)."""
+    from controller_tick import tick_costs
+
+    return {
+        ctrl: {phase: tick_costs(phase, ctrl, ticks, warmup=warmup) for phase in ("LSP", "DSP")}
+        for ctrl in ("FARC+C2", "FARC+C1")
+    }
+
+
+SCENARIOS = ROOT / "scenarios"
+
+
+def bench_closed_loop(
+    exo: exo_pin.ExoModel,
+    *,
+    duration: float,
+    repeats: int,
+    warmup_duration: float,
+    mj: MJ.MujocoExo | None,
+    mj_batches: int,
+    mj_steps: int,
+    motions: dict | None = None,
+) -> dict:
+    """FARC+C2 closed loop at 10 kHz with the RK4 plant, through the public pipeline
+    (:func:`exo_pin.scenarios.build_run` + :func:`exo_pin.sim.simulate`, as ``exo-pin run``
+    does) on scenarios/set2_lsp.toml and set2_dsp.toml, cut to ``duration`` [s].
+
+    Per phase: one warm-up run of ``warmup_duration`` [s] (numba, caches), then ``repeats``
+    timed runs, each built afresh (setup not timed). After each timed run, ``mj_batches``
+    batches of ``mj_steps`` MuJoCo RK4 steps (``mj`` given), so the closed loop and its
+    MuJoCo anchor share the machine's state.
+
+    Returns:
+        ``{"LSP": {...}, "DSP": {...}, "mujoco_batches_us": [...]}``: per phase the wall time
+        of each run [s], the simulated time [s], the number of 1e-4 s steps, the step cost
+        [µs] (Timing over runs) and the real-time factor (simulated / median wall).
+    """
+    from exo_pin import sim
+    from exo_pin.hydraulics import HydraulicParameters
+    from exo_pin.scenarios import build_human_motion, build_run, load_scenario
+
+    hyd = HydraulicParameters.from_toml()
+    out: dict = {"mujoco_batches_us": []}
+    for phase in ("LSP", "DSP"):
+        scenario = load_scenario(SCENARIOS / f"set2_{phase.lower()}.toml").with_times(duration)
+        motion = (motions or {}).get(phase) or build_human_motion(scenario, exo)
+
+        def run(sc, motion=motion):
+            s = build_run(sc, "FARC+C2", exo=exo, hydraulics=hyd, motion=motion, progress=False)
+            t0 = time.perf_counter()
+            result = sim.simulate(s.plant, s.controller, s.x0, s.options, controller_exo=s.controller_exo)
+            wall = time.perf_counter() - t0
+            return wall, s.options.n_steps, float(result.log["t"][-1])
+
+        run(scenario.with_times(warmup_duration))
+        walls, simulated, n_steps = [], 0.0, 0
+        for _ in range(repeats):
+            wall, n_steps, simulated = run(scenario)
+            walls.append(wall)
+            if mj is not None:
+                out["mujoco_batches_us"] += [MJ.rk4_step_batch(mj, mj_steps) for _ in range(mj_batches)]
+        step = summarize(np.array(walls) / n_steps * 1e6)
+        out[phase] = {
+            "wall_s": walls,
+            "simulated_s": simulated,
+            "duration_s": duration,
+            "steps": n_steps,
+            "step": step,
+            "real_time_factor": duration / float(np.median(walls)),
+        }
+    return out
+
+
+# ----------------------------------------------------------------------------- reporting
+def _machine() -> dict:
+    import numba
+
+    info = {
+        "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "exo_pin": exo_pin.__version__,
+        "pinocchio": pin.__version__,
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "mujoco": None,
+    }
+    try:
+        import mujoco
+
+        info["mujoco"] = mujoco.__version__
+    except ImportError:
+        pass
+    try:
+        info["git_commit"] = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        info["git_commit"] = None
+    return info
+
+
+def _mujoco_twin(exo: exo_pin.ExoModel, stance_q: np.ndarray) -> tuple[MJ.MujocoExo | None, str]:
+    """The MuJoCo twin at the DSP stance, or None and why not."""
+    if not MJ.mujoco_available():
+        return None, "not installed (pip install -e .[bench])"
+    mj = MJ.build_mujoco_exo(exo.model, stance_q)
+    MJ.rk4_step_batch(mj, 2000)  # warm-up
+    return mj, ""
+
+
+GOALS_TEXT = {
+    "real_time_factor": "RTF >= 2 (goal 3)",
+    "tick_p99": "p99 <= 100 µs",
+    "reduced_model_ratio": "<= 3x constraintDynamics",
+    "closed_loop_vs_mujoco": "<= 3x MuJoCo RK4 step",
+}
+
+
+def _goals(results: dict) -> list[dict]:
+    """Each acceptance goal with the measured figure and whether it is met (None: not measured)."""
+    goals = []
+    for phase, rtf in results["real_time_factor"].items():
+        goals.append(
+            {
+                "figure": f"real-time factor, FARC+C2 closed loop {phase}",
+                "value": rtf,
+                "unit": "",
+                "goal": GOALS_TEXT["real_time_factor"],
+                "met": rtf >= 2.0,
+                "stretch_met": rtf >= 3.0,
+            }
+        )
+    for ctrl, by_phase in results["controller_tick_us"].items():
+        for phase, r in by_phase.items():
+            goals.append(
+                {
+                    "figure": f"controller tick p99, {ctrl} {phase}",
+                    "value": r["p99"],
+                    "unit": "µs",
+                    "goal": GOALS_TEXT["tick_p99"],
+                    "met": r["p99"] <= 100.0,
+                }
+            )
+    for phase, ratio in results["ratios"]["reduced_model_vs_constraint_dynamics"].items():
+        goals.append(
+            {
+                "figure": f"reduced_model / constraintDynamics {phase}",
+                "value": ratio,
+                "unit": "x",
+                "goal": GOALS_TEXT["reduced_model_ratio"],
+                "met": ratio <= 3.0,
+            }
+        )
+    for phase, ratio in results["ratios"]["closed_loop_step_vs_mujoco_rk4_step"].items():
+        goals.append(
+            {
+                "figure": f"closed-loop step / MuJoCo RK4 step {phase}",
+                "value": ratio,
+                "unit": "x",
+                "goal": GOALS_TEXT["closed_loop_vs_mujoco"],
+                "met": None if ratio is None else ratio <= 3.0,
+            }
+        )
+    return goals
+
+
+def _print_table(rows) -> None:
+    print(f"{'figure':<50} {'median per call':>16}  {'[p10 .. p90]':<22} ratio to anchor")
+    for name, timing, anchor in rows:
+        if timing is None:
+            print(name)
+            continue
+        ratio = f"{timing.median_us / anchor.median_us:6.2f}x" if anchor else ""
+        print(f"{name:<50} {timing!s:<40} {ratio}")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, help="write the figures to this JSON file")
-    parser.add_argument("--quick", action="store_true", help="fewer repeats (smoke run)")
+    parser.add_argument("--quick", action="store_true", help="few repeats, short runs (smoke run, ~15 s)")
     args = parser.parse_args(argv)
+    quick = args.quick
     reps = (
-        {"repeats": 5, "number": 50, "warmup": 20}
-        if args.quick
-        else {"repeats": 30, "number": 200, "warmup": 200}
+        {"repeats": 5, "number": 50, "warmup": 20} if quick else {"repeats": 30, "number": 200, "warmup": 200}
     )
     slow_reps = (  # the reference plant step costs about 0.5 ms
-        {"repeats": 3, "number": 10, "warmup": 5}
-        if args.quick
-        else {"repeats": 15, "number": 40, "warmup": 20}
+        {"repeats": 3, "number": 10, "warmup": 5} if quick else {"repeats": 15, "number": 40, "warmup": 20}
+    )
+    ticks = {"ticks": 300, "warmup": 100} if quick else {"ticks": 3000, "warmup": 300}
+    loop = (
+        {"duration": 0.05, "repeats": 2, "warmup_duration": 0.01, "mj_batches": 3, "mj_steps": 500}
+        if quick
+        else {"duration": 0.5, "repeats": 3, "warmup_duration": 0.05, "mj_batches": 10, "mj_steps": 1000}
     )
 
     exo = exo_pin.ExoModel.from_urdf()
@@ -160,9 +377,26 @@ def main(argv: list[str] | None = None) -> int:
     q = exo.configuration(exo_pin.joints_from_paper([-2.0, 0.5, -0.3, 0.3, -0.5, 2.0]))
     v = rng.uniform(-1, 1, 9)
 
+    from exo_pin.scenarios import build_human_motion, load_scenario
+
+    # The human motions of the closed loop; the DSP one's start is MuJoCo's welded stance.
+    motions = {
+        phase: build_human_motion(
+            load_scenario(SCENARIOS / f"set2_{phase.lower()}.toml").with_times(loop["duration"]), exo
+        )
+        for phase in ("LSP", "DSP")
+    }
+    stance_q = np.array(motions["DSP"].at(0.0).q)
+    mj, mj_missing = _mujoco_twin(exo, stance_q)
+
     t = bench_terms(exo, q, v, reps)
     ph = bench_phases(exo, reps)
-    pl = bench_plant(exo, reps, slow_reps)
+    pl = bench_plant(exo, reps, slow_reps, mj)
+    tk = bench_controller_ticks(**ticks)
+    cl = bench_closed_loop(exo, **loop, mj=mj, motions=motions)
+    mj_step = summarize(cl["mujoco_batches_us"]) if mj is not None else None
+
+    # ------------------------------------------------------------------ the table
     rows = [
         ("ExoModel.terms()", t["terms"], t["pinocchio_calls_in_terms"]),
         ("  anchor: its bare Pinocchio calls", t["pinocchio_calls_in_terms"], None),
@@ -180,41 +414,148 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((f"  reference path: plant step {name}", f["plant_step_reference"], anchor))
         rows.append((f"  reference path: plant derivative {name}", f["plant_derivative_reference"], anchor))
         rows.append((f"  anchor: pinocchio.constraintDynamics {name}", anchor, None))
-    print(f"{'figure':<44} {'median per call':>16}  {'[p10 .. p90]':<20} ratio")
-    for name, timing, anchor in rows:
-        ratio = f"{timing.median_us / anchor.median_us:5.2f}x" if anchor else ""
-        print(f"{name:<44} {timing!s:<38} {ratio}")
-    results = {
+        if "mujoco_rk4_step" in f:
+            rows.append(
+                (f"  anchor: MuJoCo RK4 step (DSP welds), next to {name}", f["mujoco_rk4_step"], None)
+            )
+            rows.append((f"  plant step {name} / MuJoCo RK4 step", f["plant_step"], f["mujoco_rk4_step"]))
+    _print_table(rows)
+
+    print(
+        f"\ncontroller tick [µs] ({ticks['ticks']} ticks after {ticks['warmup']}, benchmarks/controller_tick.py)"
+    )
+    print(f"{'controller':<10} {'phase':<5} {'median':>9} {'p99':>9}   goal: p99 <= 100 µs")
+    for ctrl, by_phase in tk.items():
+        for phase, r in by_phase.items():
+            print(f"{ctrl:<10} {phase:<5} {r['median']:9.1f} {r['p99']:9.1f}")
+
+    mj_text = (
+        f"{mj_step.median_us:.2f} µs  [{mj_step.p10_us:.2f} .. {mj_step.p90_us:.2f}]"
+        if mj_step
+        else mj_missing
+    )
+    print(
+        f"\nclosed loop FARC+C2, 10 kHz, RK4 plant, set2_*.toml, {loop['duration']} s simulated x {loop['repeats']} runs"
+    )
+    print(f"MuJoCo RK4 step (same chain, both soles welded, dt 1e-4 s): {mj_text}")
+    print(f"{'phase':<5} {'step µs':>9}  {'[min .. max]':<20} {'RTF':>6}  {'/ MuJoCo step':>13}")
+    for phase in ("LSP", "DSP"):
+        c = cl[phase]
+        step = c["step"]
+        walls = np.array(c["wall_s"]) / c["steps"] * 1e6
+        ratio = f"{step.median_us / mj_step.median_us:12.2f}x" if mj_step else f"{'n/a':>13}"
+        print(
+            f"{phase:<5} {step.median_us:9.1f}  [{walls.min():.1f} .. {walls.max():.1f}]{'':<4} "
+            f"{c['real_time_factor']:6.2f}  {ratio}"
+        )
+
+    # ------------------------------------------------------------------ JSON
+    phases = list(ph["reduced_model"])
+    results: dict = {
+        "quick": quick,
         "terms_us": t["terms"].median_us,
         "pinocchio_calls_in_terms_us": t["pinocchio_calls_in_terms"].median_us,
-        "ratios": {
-            "terms_vs_pinocchio_calls": t["terms"].median_us / t["pinocchio_calls_in_terms"].median_us
+        "reduced_model_us": {n: ph["reduced_model"][n].median_us for n in phases},
+        "forward_dynamics_us": {n: ph["forward_dynamics"][n].median_us for n in phases},
+        # One figure for the anchor: the median over the seven phases of its per-phase medians.
+        "pin_constraint_dynamics_us": float(
+            np.median([ph["pin_constraint_dynamics"][n].median_us for n in phases])
+        ),
+        "pin_constraint_dynamics_us_by_phase": {
+            n: ph["pin_constraint_dynamics"][n].median_us for n in phases
         },
-        "spread": {k: _spread(v) for k, v in t.items()},
+        "plant_step_us": pl["LSP"]["plant_step"].median_us,
+        "plant_step_us_by_phase": {n: f["plant_step"].median_us for n, f in pl.items()},
+        "pin_constraint_dynamics_plant_state_us": pl["LSP"]["pin_constraint_dynamics"].median_us,
+        "controller_tick_us": tk,
+        "closed_loop_step_us": {p: cl[p]["step"].median_us for p in ("LSP", "DSP")},
+        "real_time_factor": {p: cl[p]["real_time_factor"] for p in ("LSP", "DSP")},
+        "closed_loop": {
+            p: {
+                "controller": "FARC+C2",
+                "scenario": f"set2_{p.lower()}",
+                "duration_s": cl[p]["duration_s"],
+                "simulated_s": cl[p]["simulated_s"],
+                "steps": cl[p]["steps"],
+                "wall_s": cl[p]["wall_s"],
+                "step": cl[p]["step"].spread(),
+            }
+            for p in ("LSP", "DSP")
+        },
+        "mujoco_rk4_step_us": mj_step.median_us if mj_step else None,
+        "mujoco": (
+            {
+                "step": mj_step.spread(),
+                "steps_per_batch": loop["mj_steps"],
+                "stance_q": stance_q.tolist(),
+                "timestep_s": float(mj.model.opt.timestep),
+                "nv": int(mj.model.nv),
+                "welds": list(MJ.WELD_FRAMES),
+            }
+            if mj_step
+            else {"installed": False, "note": mj_missing}
+        ),
+        "spread": {
+            "terms": t["terms"].spread(),
+            "pinocchio_calls_in_terms": t["pinocchio_calls_in_terms"].spread(),
+            **{f"reduced_model_{n}": ph["reduced_model"][n].spread() for n in phases},
+            **{f"forward_dynamics_{n}": ph["forward_dynamics"][n].spread() for n in phases},
+            **{f"pin_constraint_dynamics_{n}": ph["pin_constraint_dynamics"][n].spread() for n in phases},
+        },
+        "ratios": {
+            "terms_vs_pinocchio_calls": t["terms"].median_us / t["pinocchio_calls_in_terms"].median_us,
+            "reduced_model_vs_constraint_dynamics": {
+                n: ph["reduced_model"][n].median_us / ph["pin_constraint_dynamics"][n].median_us
+                for n in phases
+            },
+            "forward_dynamics_vs_constraint_dynamics": {
+                n: ph["forward_dynamics"][n].median_us / ph["pin_constraint_dynamics"][n].median_us
+                for n in phases
+            },
+            "plant_step_vs_constraint_dynamics": pl["LSP"]["plant_step"].median_us
+            / pl["LSP"]["pin_constraint_dynamics"].median_us,
+            "closed_loop_step_vs_mujoco_rk4_step": {
+                p: (cl[p]["step"].median_us / mj_step.median_us if mj_step else None) for p in ("LSP", "DSP")
+            },
+            "plant_step_vs_mujoco_rk4_step": {
+                n: (
+                    f["plant_step"].median_us / f["mujoco_rk4_step"].median_us
+                    if "mujoco_rk4_step" in f
+                    else None
+                )
+                for n, f in pl.items()
+            },
+        },
+        "plant": {
+            name: {
+                **{f"{k}_us": timing.median_us for k, timing in f.items()},
+                "step_vs_constraint_dynamics": f["plant_step"].median_us
+                / f["pin_constraint_dynamics"].median_us,
+                "speedup_vs_reference": f["plant_step_reference"].median_us / f["plant_step"].median_us,
+                "spread": {k: timing.spread() for k, timing in f.items()},
+            }
+            for name, f in pl.items()
+        },
+        "repetitions": {"reps": reps, "slow_reps": slow_reps, "ticks": ticks, "closed_loop": loop},
+        "machine": _machine(),
     }
-    lsp = pl["LSP"]
-    results["plant_step_us"] = lsp["plant_step"].median_us
-    results["pin_constraint_dynamics_plant_state_us"] = lsp["pin_constraint_dynamics"].median_us
-    results["ratios"]["plant_step_vs_constraint_dynamics"] = (
-        lsp["plant_step"].median_us / lsp["pin_constraint_dynamics"].median_us
-    )
-    results["plant"] = {
-        name: {
-            **{f"{k}_us": timing.median_us for k, timing in f.items()},
-            "step_vs_constraint_dynamics": f["plant_step"].median_us / f["pin_constraint_dynamics"].median_us,
-            "speedup_vs_reference": f["plant_step_reference"].median_us / f["plant_step"].median_us,
-            "spread": {k: _spread(timing) for k, timing in f.items()},
-        }
-        for name, f in pl.items()
-    }
+    results["goals"] = _goals(results)
+
+    print(f"\n{'acceptance goal':<50} {'measured':>10}  {'goal':<26} status")
+    for g in results["goals"]:
+        value = (
+            "n/a"
+            if g["value"] is None
+            else f"{g['value']:.2f}{(' ' + g['unit']) if g['unit'] == 'µs' else g['unit']}"
+        )
+        status = {True: "met", False: "NOT met", None: "not measured"}[g["met"]]
+        if g.get("stretch_met"):
+            status += " (and the goal of 3)"
+        print(f"{g['figure']:<50} {value:>10}  {g['goal']:<26} {status}")
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
         print(f"wrote {args.json}")
     return 0
-
-
-def _spread(t: Timing) -> dict:
-    return {"median_us": t.median_us, "p10_us": t.p10_us, "p90_us": t.p90_us}
 
 
 if __name__ == "__main__":

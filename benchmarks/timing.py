@@ -26,6 +26,23 @@ class Timing:
     def __str__(self) -> str:
         return f"{self.median_us:9.2f} µs  [{self.p10_us:.2f} .. {self.p90_us:.2f}]"
 
+    def spread(self) -> dict:
+        """The figures as plain data [µs], for JSON."""
+        return {
+            "median_us": self.median_us,
+            "p10_us": self.p10_us,
+            "p90_us": self.p90_us,
+            "p99_us": self.p99_us,
+            "samples": self.samples,
+        }
+
+
+def summarize(samples_us) -> Timing:
+    """Median, p10, p90 and p99 of per-call times [µs] (one sample per batch or per call)."""
+    samples = np.asarray(samples_us, dtype=float)
+    p10, p50, p90, p99 = np.percentile(samples, [10, 50, 90, 99])
+    return Timing(float(p50), float(p10), float(p90), float(p99), int(samples.size))
+
 
 def time_call(fn: Callable[[], object], *, repeats: int = 30, number: int = 200, warmup: int = 200) -> Timing:
     """Time ``fn()``: ``repeats`` batches of ``number`` calls, per-call µs statistics over batches."""
@@ -37,8 +54,7 @@ def time_call(fn: Callable[[], object], *, repeats: int = 30, number: int = 200,
         for _ in range(number):
             fn()
         per_call[r] = (time.perf_counter() - t0) / number * 1e6
-    p10, p50, p90, p99 = np.percentile(per_call, [10, 50, 90, 99])
-    return Timing(float(p50), float(p10), float(p90), float(p99), repeats)
+    return summarize(per_call)
 
 
 def time_each(fn: Callable[[], object], *, samples: int = 5000, warmup: int = 200) -> Timing:
@@ -52,8 +68,7 @@ def time_each(fn: Callable[[], object], *, samples: int = 5000, warmup: int = 20
         fn()
         t[i] = clock() - t0
     t *= 1e-3
-    p10, p50, p90, p99 = np.percentile(t, [10, 50, 90, 99])
-    return Timing(float(p50), float(p10), float(p90), float(p99), samples)
+    return summarize(t)
 
 
 def time_pair(
@@ -70,8 +85,4 @@ def time_pair(
             for _ in range(number):
                 f()
             out[i, r] = (time.perf_counter() - t0) / number * 1e6
-    stats = []
-    for row in out:
-        p10, p50, p90, p99 = np.percentile(row, [10, 50, 90, 99])
-        stats.append(Timing(float(p50), float(p10), float(p90), float(p99), repeats))
-    return stats[0], stats[1]
+    return summarize(out[0]), summarize(out[1])

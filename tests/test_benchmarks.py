@@ -1,9 +1,12 @@
 """The benchmark suite (benchmarks/): its MuJoCo twin is the same multibody as our Pinocchio
-model. Structure and equivalence only: no timing is asserted (the machine is shared and noisy)."""
+model, and run.py writes every figure. Structure and
+equivalence only: no timing is asserted (the machine is shared and noisy)."""
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
 import sys
 from pathlib import Path
 
@@ -12,11 +15,13 @@ import pinocchio as pin
 import pytest
 
 import exo_pin
+from exo_pin.phases import ALL_PHASES
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import mujoco_model as MJ  # noqa: E402
+from timing import summarize, time_pair  # noqa: E402
 
 needs_mujoco = pytest.mark.skipif(
     not MJ.mujoco_available(), reason="mujoco is not installed (pip install -e .[bench])"
@@ -141,3 +146,66 @@ def test_mujoco_step_batch_stands_still(twin, stance):
     assert MJ.rk4_step_batch(twin, 200) > 0
     assert np.abs(twin.data.qpos[twin.dofs] - stance).max() < 1e-6
     assert twin.data.time == pytest.approx(200 * 1e-4)
+
+
+# ----------------------------------------------------------------------------- run.py, timing
+def test_timing_helpers_report_medians_and_spread():
+    t = summarize([1.0, 2.0, 3.0, 4.0, 100.0])
+    assert t.median_us == 3.0 and t.p10_us <= t.median_us <= t.p90_us <= t.p99_us and t.samples == 5
+    a, b = time_pair(lambda: None, lambda: sum(range(50)), repeats=3, number=5, warmup=1)
+    assert a.samples == b.samples == 3 and a.median_us > 0 and b.median_us > 0
+
+
+REQUIRED_KEYS = {
+    "terms_us",
+    "reduced_model_us",
+    "forward_dynamics_us",
+    "pin_constraint_dynamics_us",
+    "plant_step_us",
+    "controller_tick_us",
+    "closed_loop_step_us",
+    "real_time_factor",
+    "mujoco_rk4_step_us",
+}
+
+
+def _positive(x) -> bool:
+    return isinstance(x, float | int) and math.isfinite(x) and x > 0
+
+
+@pytest.mark.slow
+def test_run_quick_writes_every_figure(tmp_path):
+    """``benchmarks/run.py --quick --json F`` writes every required key with positive figures
+    (mujoco_rk4_step_us: a number when mujoco imports, else null)."""
+    path = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "run.py"), "--quick", "--json", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(path.read_text())
+    assert REQUIRED_KEYS <= set(out), f"missing {REQUIRED_KEYS - set(out)}"
+    phases = {p.name for p in ALL_PHASES}
+    for key in ("reduced_model_us", "forward_dynamics_us"):
+        assert set(out[key]) == phases and all(_positive(v) for v in out[key].values()), key
+    for key in ("terms_us", "pin_constraint_dynamics_us", "plant_step_us"):
+        assert _positive(out[key]), key
+    assert set(out["controller_tick_us"]) == {"FARC+C2", "FARC+C1"}
+    for by_phase in out["controller_tick_us"].values():
+        assert set(by_phase) == {"LSP", "DSP"}
+        for r in by_phase.values():
+            assert _positive(r["median"]) and _positive(r["p99"]) and r["p99"] >= r["median"]
+    for key in ("closed_loop_step_us", "real_time_factor"):
+        assert set(out[key]) == {"LSP", "DSP"} and all(_positive(v) for v in out[key].values()), key
+    for p in ("LSP", "DSP"):  # RTF and step cost are two views of the same wall time
+        step_s = out["closed_loop_step_us"][p] * 1e-6
+        assert out["real_time_factor"][p] == pytest.approx(1e-4 / step_s, rel=1e-9)
+    if MJ.mujoco_available():
+        assert _positive(out["mujoco_rk4_step_us"])
+    else:
+        assert out["mujoco_rk4_step_us"] is None and "pip install -e .[bench]" in proc.stdout
+    assert {g["goal"] for g in out["goals"]} >= {"RTF >= 2 (goal 3)", "p99 <= 100 µs"}
+    assert "acceptance goal" in proc.stdout
