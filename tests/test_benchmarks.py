@@ -1,6 +1,6 @@
 """The benchmark suite (benchmarks/): its MuJoCo twin is the same multibody as our Pinocchio
-model, and run.py writes every figure. Structure and
-equivalence only: no timing is asserted (the machine is shared and noisy)."""
+model, run.py writes every figure, reproduce_wall.py's memory sampler sees a process tree.
+Structure and equivalence only: no timing is asserted (the machine is shared and noisy)."""
 
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import mujoco_model as MJ  # noqa: E402
+import reproduce_wall  # noqa: E402
 from timing import summarize, time_pair  # noqa: E402
 
 needs_mujoco = pytest.mark.skipif(
@@ -209,3 +210,33 @@ def test_run_quick_writes_every_figure(tmp_path):
         assert out["mujoco_rk4_step_us"] is None and "pip install -e .[bench]" in proc.stdout
     assert {g["goal"] for g in out["goals"]} >= {"RTF >= 2 (goal 3)", "p99 <= 100 µs"}
     assert "acceptance goal" in proc.stdout
+
+
+# ----------------------------------------------------------------------------- reproduce_wall.py
+def test_memory_sampler_sees_the_whole_process_tree():
+    """measure_command sums the tree: a parent holding ~40 MiB and a child holding ~80 MiB
+    give a peak sum above both and a single-process peak near the child's."""
+    child = "import time; b = bytearray(80 << 20); time.sleep(1.2)"
+    parent = (
+        "import subprocess, sys, time; a = bytearray(40 << 20); "
+        f"p = subprocess.Popen([sys.executable, '-c', {child!r}]); p.wait()"
+    )
+    r = reproduce_wall.measure_command([sys.executable, "-c", parent], interval=0.1)
+    assert r["returncode"] == 0 and r["samples"] >= 3 and r["peak_processes"] == 2
+    assert r["peak_rss_sum_mb"] > 120, r
+    assert 80 < r["peak_single_rss_mb"] < r["peak_rss_sum_mb"], r
+    assert r["peak_single_hwm_mb"] >= r["peak_single_rss_mb"]
+    assert r["rusage_children_maxrss_mb"] > 40  # the largest child ever waited for by pytest
+    assert r["wall_s"] > 1.0
+
+
+def test_reproduce_command_runs_this_checkout(tmp_path):
+    cmd = reproduce_wall.reproduce_command(tmp_path, quick=True, jobs=2)
+    assert cmd[0] == sys.executable and cmd[3:] == [
+        "reproduce",
+        "--out",
+        str(tmp_path),
+        "--quick",
+        "--jobs",
+        "2",
+    ]
