@@ -27,7 +27,7 @@ import pinocchio as pin
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mujoco_model as MJ
-from timing import Timing, summarize, time_pair
+from timing import PairTiming, Timing, summarize, time_pair_ratio
 
 import exo_pin
 from exo_pin import constrained as K
@@ -57,8 +57,8 @@ def bench_terms(exo: exo_pin.ExoModel, q: np.ndarray, v: np.ndarray, reps: dict)
         pin.computeGeneralizedGravity(model, data, q)
         pin.nonLinearEffects(model, data, q, v)
 
-    t_terms, t_bare = time_pair(lambda: exo.terms(q, v), bare, **reps)
-    return {"terms": t_terms, "pinocchio_calls_in_terms": t_bare}
+    pair = time_pair_ratio(lambda: exo.terms(q, v), bare, **reps)
+    return {"terms": pair.fn, "pinocchio_calls_in_terms": pair.anchor, "pair": pair}
 
 
 def _pin_constraint_setup(exo, phase):
@@ -81,7 +81,7 @@ def bench_phases(exo: exo_pin.ExoModel, reps: dict) -> dict:
     from phase_states import consistent_state
 
     rng = np.random.default_rng(1)
-    out = {"reduced_model": {}, "forward_dynamics": {}, "pin_constraint_dynamics": {}}
+    out = {"reduced_model": {}, "forward_dynamics": {}, "pin_constraint_dynamics": {}, "pairs": {}}
     for phase in P.ALL_PHASES:
         q, v, _ = consistent_state(exo, phase, rng)
         tau = rng.normal(scale=20, size=6)
@@ -91,15 +91,14 @@ def bench_phases(exo: exo_pin.ExoModel, reps: dict) -> dict:
         def anchor(models=models, datas=datas, data=data, prox=prox, q=q, v=v, tau_full=tau_full):
             pin.constraintDynamics(exo.model, data, q, v, tau_full, models, datas, prox)
 
-        t_red, t_pin = time_pair(
-            lambda phase=phase, q=q, v=v: K.reduced_model(exo, phase, q, v), anchor, **reps
-        )
-        t_fd, _ = time_pair(
+        red = time_pair_ratio(lambda phase=phase, q=q, v=v: K.reduced_model(exo, phase, q, v), anchor, **reps)
+        fd = time_pair_ratio(
             lambda phase=phase, q=q, v=v, tau=tau: K.forward_dynamics(exo, phase, q, v, tau), anchor, **reps
         )
-        out["reduced_model"][phase.name] = t_red
-        out["forward_dynamics"][phase.name] = t_fd
-        out["pin_constraint_dynamics"][phase.name] = t_pin
+        out["reduced_model"][phase.name] = red.fn
+        out["forward_dynamics"][phase.name] = fd.fn
+        out["pin_constraint_dynamics"][phase.name] = red.anchor
+        out["pairs"][phase.name] = {"reduced_model": red, "forward_dynamics": fd}
     return out
 
 
@@ -135,36 +134,40 @@ def bench_plant(exo: exo_pin.ExoModel, reps: dict, slow_reps: dict, mj: MJ.Mujoc
         def anchor(models=models, datas=datas, data=data, prox=prox, q=q, v=v, tau_full=tau_full):
             pin.constraintDynamics(exo.model, data, q, v, tau_full, models, datas, prox)
 
-        t_step, t_pin = time_pair(lambda plant=plant, x=x: plant.rk4_step(0.001, x, u, dt), anchor, **reps)
-        t_out, _ = time_pair(
-            lambda plant=plant, x=x, o=outputs: plant.rk4_step(0.001, x, u, dt, o), anchor, **reps
-        )
-        t_der, _ = time_pair(lambda plant=plant, x=x: plant.derivative(0.001, x, u), anchor, **reps)
-        t_ref, _ = time_pair(lambda ref=ref, x=x: ref.rk4_step(0.001, x, u, dt), anchor, **slow_reps)
-        t_ref_der, _ = time_pair(lambda ref=ref, x=x: ref.derivative(0.001, x, u), anchor, **slow_reps)
-        out[name] = {
-            "plant_step": t_step,
-            "plant_step_with_outputs": t_out,
-            "plant_derivative": t_der,
-            "plant_step_reference": t_ref,
-            "plant_derivative_reference": t_ref_der,
-            "pin_constraint_dynamics": t_pin,
+        pairs = {
+            "plant_step": time_pair_ratio(
+                lambda plant=plant, x=x: plant.rk4_step(0.001, x, u, dt), anchor, **reps
+            ),
+            "plant_step_with_outputs": time_pair_ratio(
+                lambda plant=plant, x=x, o=outputs: plant.rk4_step(0.001, x, u, dt, o), anchor, **reps
+            ),
+            "plant_derivative": time_pair_ratio(
+                lambda plant=plant, x=x: plant.derivative(0.001, x, u), anchor, **reps
+            ),
+            "plant_step_reference": time_pair_ratio(
+                lambda ref=ref, x=x: ref.rk4_step(0.001, x, u, dt), anchor, **slow_reps
+            ),
+            "plant_derivative_reference": time_pair_ratio(
+                lambda ref=ref, x=x: ref.derivative(0.001, x, u), anchor, **slow_reps
+            ),
         }
+        out[name] = {k: p.fn for k, p in pairs.items()}
+        out[name]["pin_constraint_dynamics"] = pairs["plant_step"].anchor
         if mj is not None:
-            out[name]["mujoco_rk4_step"] = _time_plant_vs_mujoco(plant, x, u, dt, mj, reps)
+            pairs["plant_step_vs_mujoco"] = _time_plant_vs_mujoco(plant, x, u, dt, mj, reps)
+            out[name]["mujoco_rk4_step"] = pairs["plant_step_vs_mujoco"].anchor
+        out[name]["pairs"] = pairs
     return out
 
 
-def _time_plant_vs_mujoco(plant, x, u, dt, mj: MJ.MujocoExo, reps: dict) -> Timing:
-    """MuJoCo's mj_step interleaved with the plant step (the plant's figure of that pair is
-    dropped: the pair with constraintDynamics gives it). MuJoCo's state stands still in its
+def _time_plant_vs_mujoco(plant, x, u, dt, mj: MJ.MujocoExo, reps: dict) -> PairTiming:
+    """The plant step interleaved with MuJoCo's mj_step. MuJoCo's state stands still in its
     welds (gravity held by qfrc_applied, :func:`mujoco_model.rk4_step_batch`)."""
     import mujoco
 
     MJ.rk4_step_batch(mj, 1)  # reset to the stance at rest, gravity held
     m, d = mj.model, mj.data
-    _, t_mj = time_pair(lambda: plant.rk4_step(0.001, x, u, dt), lambda: mujoco.mj_step(m, d), **reps)
-    return t_mj
+    return time_pair_ratio(lambda: plant.rk4_step(0.001, x, u, dt), lambda: mujoco.mj_step(m, d), **reps)
 
 
 # ----------------------------------------------------------------------------- controller, closed loop
@@ -343,14 +346,12 @@ def _goals(results: dict) -> list[dict]:
     return goals
 
 
-def _print_table(rows) -> None:
-    print(f"{'figure':<50} {'median per call':>16}  {'[p10 .. p90]':<22} ratio to anchor")
-    for name, timing, anchor in rows:
-        if timing is None:
-            print(name)
-            continue
-        ratio = f"{timing.median_us / anchor.median_us:6.2f}x" if anchor else ""
-        print(f"{name:<50} {timing!s:<40} {ratio}")
+def _print_table(rows: list[tuple[str, Timing, PairTiming | None]]) -> None:
+    """One line per figure: median [p10 .. p90] per call, and (with a pair) its ratio to the
+    anchor it was interleaved with: median over batch pairs [p10 .. p90]."""
+    print(f"{'figure':<50} {'median per call':>16}  {'[p10 .. p90]':<22} ratio to anchor [p10 .. p90]")
+    for name, timing, pair in rows:
+        print(f"{name:<50} {timing!s:<40} {pair.ratio_str() if pair else ''}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -397,28 +398,42 @@ def main(argv: list[str] | None = None) -> int:
     mj_step = summarize(cl["mujoco_batches_us"]) if mj is not None else None
 
     # ------------------------------------------------------------------ the table
-    rows = [
-        ("ExoModel.terms()", t["terms"], t["pinocchio_calls_in_terms"]),
+    rows: list[tuple[str, Timing, PairTiming | None]] = [
+        ("ExoModel.terms()", t["terms"], t["pair"]),
         ("  anchor: its bare Pinocchio calls", t["pinocchio_calls_in_terms"], None),
     ]
-    for name in ph["reduced_model"]:
-        anchor = ph["pin_constraint_dynamics"][name]
-        rows.append((f"reduced_model {name}", ph["reduced_model"][name], anchor))
-        rows.append((f"forward_dynamics {name}", ph["forward_dynamics"][name], anchor))
-        rows.append((f"  anchor: pinocchio.constraintDynamics {name}", anchor, None))
+    for name, pairs in ph["pairs"].items():
+        rows.append((f"reduced_model {name}", ph["reduced_model"][name], pairs["reduced_model"]))
+        rows.append((f"forward_dynamics {name}", ph["forward_dynamics"][name], pairs["forward_dynamics"]))
+        rows.append(
+            (f"  anchor: pinocchio.constraintDynamics {name}", ph["pin_constraint_dynamics"][name], None)
+        )
     for name, f in pl.items():
-        anchor = f["pin_constraint_dynamics"]
-        rows.append((f"plant step (RK4, human) {name}", f["plant_step"], anchor))
-        rows.append((f"  the same, with outputs {name}", f["plant_step_with_outputs"], anchor))
-        rows.append((f"  plant derivative {name}", f["plant_derivative"], anchor))
-        rows.append((f"  reference path: plant step {name}", f["plant_step_reference"], anchor))
-        rows.append((f"  reference path: plant derivative {name}", f["plant_derivative_reference"], anchor))
-        rows.append((f"  anchor: pinocchio.constraintDynamics {name}", anchor, None))
-        if "mujoco_rk4_step" in f:
-            rows.append(
-                (f"  anchor: MuJoCo RK4 step (DSP welds), next to {name}", f["mujoco_rk4_step"], None)
+        pairs = f["pairs"]
+        rows.append((f"plant step (RK4, human) {name}", f["plant_step"], pairs["plant_step"]))
+        rows.append(
+            (
+                f"  the same, with outputs {name}",
+                f["plant_step_with_outputs"],
+                pairs["plant_step_with_outputs"],
             )
-            rows.append((f"  plant step {name} / MuJoCo RK4 step", f["plant_step"], f["mujoco_rk4_step"]))
+        )
+        rows.append((f"  plant derivative {name}", f["plant_derivative"], pairs["plant_derivative"]))
+        rows.append(
+            (f"  reference path: plant step {name}", f["plant_step_reference"], pairs["plant_step_reference"])
+        )
+        rows.append(
+            (
+                f"  reference path: plant derivative {name}",
+                f["plant_derivative_reference"],
+                pairs["plant_derivative_reference"],
+            )
+        )
+        rows.append((f"  anchor: pinocchio.constraintDynamics {name}", f["pin_constraint_dynamics"], None))
+        if "plant_step_vs_mujoco" in pairs:
+            mp = pairs["plant_step_vs_mujoco"]
+            rows.append((f"  plant step {name}, next to MuJoCo", mp.fn, mp))
+            rows.append((f"  anchor: MuJoCo RK4 step (DSP welds), next to {name}", mp.anchor, None))
     _print_table(rows)
 
     print(
@@ -502,37 +517,43 @@ def main(argv: list[str] | None = None) -> int:
             **{f"forward_dynamics_{n}": ph["forward_dynamics"][n].spread() for n in phases},
             **{f"pin_constraint_dynamics_{n}": ph["pin_constraint_dynamics"][n].spread() for n in phases},
         },
+        # Ratios of interleaved pairs: the median over batch pairs (timing.PairTiming).
         "ratios": {
-            "terms_vs_pinocchio_calls": t["terms"].median_us / t["pinocchio_calls_in_terms"].median_us,
+            "terms_vs_pinocchio_calls": t["pair"].ratio,
             "reduced_model_vs_constraint_dynamics": {
-                n: ph["reduced_model"][n].median_us / ph["pin_constraint_dynamics"][n].median_us
-                for n in phases
+                n: ph["pairs"][n]["reduced_model"].ratio for n in phases
             },
             "forward_dynamics_vs_constraint_dynamics": {
-                n: ph["forward_dynamics"][n].median_us / ph["pin_constraint_dynamics"][n].median_us
-                for n in phases
+                n: ph["pairs"][n]["forward_dynamics"].ratio for n in phases
             },
-            "plant_step_vs_constraint_dynamics": pl["LSP"]["plant_step"].median_us
-            / pl["LSP"]["pin_constraint_dynamics"].median_us,
+            "plant_step_vs_constraint_dynamics": pl["LSP"]["pairs"]["plant_step"].ratio,
+            # Not one pair per batch: the closed-loop runs' median step / the median of the
+            # MuJoCo batches run between them.
             "closed_loop_step_vs_mujoco_rk4_step": {
                 p: (cl[p]["step"].median_us / mj_step.median_us if mj_step else None) for p in ("LSP", "DSP")
             },
             "plant_step_vs_mujoco_rk4_step": {
                 n: (
-                    f["plant_step"].median_us / f["mujoco_rk4_step"].median_us
-                    if "mujoco_rk4_step" in f
-                    else None
+                    f["pairs"]["plant_step_vs_mujoco"].ratio if "plant_step_vs_mujoco" in f["pairs"] else None
                 )
                 for n, f in pl.items()
             },
         },
+        "ratio_spread": {
+            "terms_vs_pinocchio_calls": t["pair"].spread(),
+            **{
+                f"{k}_vs_constraint_dynamics_{n}": ph["pairs"][n][k].spread()
+                for n in phases
+                for k in ("reduced_model", "forward_dynamics")
+            },
+            **{f"{k}_{n}": pair.spread() for n, f in pl.items() for k, pair in f["pairs"].items()},
+        },
         "plant": {
             name: {
-                **{f"{k}_us": timing.median_us for k, timing in f.items()},
-                "step_vs_constraint_dynamics": f["plant_step"].median_us
-                / f["pin_constraint_dynamics"].median_us,
+                **{f"{k}_us": timing.median_us for k, timing in f.items() if k != "pairs"},
+                "step_vs_constraint_dynamics": f["pairs"]["plant_step"].ratio,
                 "speedup_vs_reference": f["plant_step_reference"].median_us / f["plant_step"].median_us,
-                "spread": {k: timing.spread() for k, timing in f.items()},
+                "spread": {k: timing.spread() for k, timing in f.items() if k != "pairs"},
             }
             for name, f in pl.items()
         },

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -71,10 +72,30 @@ def time_each(fn: Callable[[], object], *, samples: int = 5000, warmup: int = 20
     return summarize(t)
 
 
-def time_pair(
-    fn, anchor, *, repeats: int = 30, number: int = 200, warmup: int = 200
-) -> tuple[Timing, Timing]:
-    """Time ``fn`` and its ``anchor`` in interleaved batches, so machine noise hits both alike."""
+class PairTiming(NamedTuple):
+    """A figure and its anchor timed in interleaved batches, and their ratio.
+
+    ``ratio`` is the median over batches of (figure's batch / the anchor's batch right after
+    it), with its 10th and 90th percentiles: a burst of machine noise that slows both
+    members of a pair cancels out, where the ratio of the two medians would keep it.
+    """
+
+    fn: Timing
+    anchor: Timing
+    ratio: float
+    ratio_p10: float
+    ratio_p90: float
+
+    def ratio_str(self) -> str:
+        return f"{self.ratio:6.2f}x [{self.ratio_p10:.2f} .. {self.ratio_p90:.2f}]"
+
+    def spread(self) -> dict:
+        return {"ratio": self.ratio, "ratio_p10": self.ratio_p10, "ratio_p90": self.ratio_p90}
+
+
+def time_pair_ratio(fn, anchor, *, repeats: int = 30, number: int = 200, warmup: int = 200) -> PairTiming:
+    """Time ``fn`` and its ``anchor`` in interleaved batches (``repeats`` batches of ``number``
+    calls each, after ``warmup`` calls of each), so machine noise hits both alike."""
     for _ in range(warmup):
         fn()
         anchor()
@@ -85,4 +106,14 @@ def time_pair(
             for _ in range(number):
                 f()
             out[i, r] = (time.perf_counter() - t0) / number * 1e6
-    return summarize(out[0]), summarize(out[1])
+    p10, p50, p90 = np.percentile(out[0] / out[1], [10, 50, 90])
+    return PairTiming(summarize(out[0]), summarize(out[1]), float(p50), float(p10), float(p90))
+
+
+def time_pair(
+    fn, anchor, *, repeats: int = 30, number: int = 200, warmup: int = 200
+) -> tuple[Timing, Timing]:
+    """Time ``fn`` and its ``anchor`` in interleaved batches, so machine noise hits both alike
+    (:func:`time_pair_ratio` without the ratio)."""
+    pair = time_pair_ratio(fn, anchor, repeats=repeats, number=number, warmup=warmup)
+    return pair.fn, pair.anchor

@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import mujoco_model as MJ  # noqa: E402
 import reproduce_wall  # noqa: E402
-from timing import summarize, time_pair  # noqa: E402
+from timing import summarize, time_pair, time_pair_ratio  # noqa: E402
 
 needs_mujoco = pytest.mark.skipif(
     not MJ.mujoco_available(), reason="mujoco is not installed (pip install -e .[bench])"
@@ -155,6 +155,9 @@ def test_timing_helpers_report_medians_and_spread():
     assert t.median_us == 3.0 and t.p10_us <= t.median_us <= t.p90_us <= t.p99_us and t.samples == 5
     a, b = time_pair(lambda: None, lambda: sum(range(50)), repeats=3, number=5, warmup=1)
     assert a.samples == b.samples == 3 and a.median_us > 0 and b.median_us > 0
+    pair = time_pair_ratio(lambda: sum(range(20)), lambda: sum(range(50)), repeats=5, number=5, warmup=1)
+    assert pair.ratio_p10 <= pair.ratio <= pair.ratio_p90 and pair.ratio > 0
+    assert set(pair.spread()) == {"ratio", "ratio_p10", "ratio_p90"}
 
 
 REQUIRED_KEYS = {
