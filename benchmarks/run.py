@@ -247,7 +247,10 @@ def bench_closed_loop(
 
 
 # ----------------------------------------------------------------------------- reporting
-def _machine() -> dict:
+def _machine(load_start: tuple[float, float, float]) -> dict:
+    """Platform, versions, git commit, and the load average [runnable processes, 1/5/15 min]
+    at the start and the end of the run: a load above the core count means every figure
+    shared its core with something else."""
     import numba
 
     info = {
@@ -255,6 +258,8 @@ def _machine() -> dict:
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
+        "load_average_start": list(load_start),
+        "load_average_end": list(os.getloadavg()),
         "python": platform.python_version(),
         "exo_pin": exo_pin.__version__,
         "pinocchio": pin.__version__,
@@ -373,6 +378,7 @@ def main(argv: list[str] | None = None) -> int:
         else {"duration": 0.5, "repeats": 3, "warmup_duration": 0.05, "mj_batches": 10, "mj_steps": 1000}
     )
 
+    load_start = os.getloadavg()
     exo = exo_pin.ExoModel.from_urdf()
     rng = np.random.default_rng(0)
     q = exo.configuration(exo_pin.joints_from_paper([-2.0, 0.5, -0.3, 0.3, -0.5, 2.0]))
@@ -558,7 +564,7 @@ def main(argv: list[str] | None = None) -> int:
             for name, f in pl.items()
         },
         "repetitions": {"reps": reps, "slow_reps": slow_reps, "ticks": ticks, "closed_loop": loop},
-        "machine": _machine(),
+        "machine": _machine(load_start),
     }
     results["goals"] = _goals(results)
 
@@ -573,6 +579,17 @@ def main(argv: list[str] | None = None) -> int:
         if g.get("stretch_met"):
             status += " (and the goal of 3)"
         print(f"{g['figure']:<50} {value:>10}  {g['goal']:<26} {status}")
+    load = results["machine"]["load_average_end"][0]
+    cores = results["machine"]["cpu_count"] or 1
+    print(
+        f"\nload average (1 min) {results['machine']['load_average_start'][0]:.2f} at the start, "
+        f"{load:.2f} at the end, on {cores} cores"
+        + (
+            "  <- busy machine: the figures (their tails above all) include waiting for a core"
+            if load > cores
+            else ""
+        )
+    )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
         print(f"wrote {args.json}")
