@@ -207,8 +207,9 @@ def bench_closed_loop(
 
     Returns:
         ``{"LSP": {...}, "DSP": {...}, "mujoco_batches_us": [...]}``: per phase the wall time
-        of each run [s], the simulated time [s], the number of 1e-4 s steps, the step cost
-        [µs] (Timing over runs) and the real-time factor (simulated / median wall).
+        of each run [s], the simulated time (steps x dt) [s] and the last logged time [s],
+        the number of 1e-4 s steps, the step cost [µs] (Timing over runs) and the real-time
+        factor (simulated / median wall).
     """
     from exo_pin import sim
     from exo_pin.hydraulics import HydraulicParameters
@@ -225,12 +226,12 @@ def bench_closed_loop(
             t0 = time.perf_counter()
             result = sim.simulate(s.plant, s.controller, s.x0, s.options, controller_exo=s.controller_exo)
             wall = time.perf_counter() - t0
-            return wall, s.options.n_steps, float(result.log["t"][-1])
+            return wall, s.options.n_steps, s.options.n_steps * s.options.dt, float(result.log["t"][-1])
 
         run(scenario.with_times(warmup_duration))
-        walls, simulated, n_steps = [], 0.0, 0
+        walls, simulated, n_steps, last_log_t = [], 0.0, 0, 0.0
         for _ in range(repeats):
-            wall, n_steps, simulated = run(scenario)
+            wall, n_steps, simulated, last_log_t = run(scenario)
             walls.append(wall)
             if mj is not None:
                 out["mujoco_batches_us"] += [MJ.rk4_step_batch(mj, mj_steps) for _ in range(mj_batches)]
@@ -238,10 +239,11 @@ def bench_closed_loop(
         out[phase] = {
             "wall_s": walls,
             "simulated_s": simulated,
+            "last_log_t_s": last_log_t,
             "duration_s": duration,
             "steps": n_steps,
             "step": step,
-            "real_time_factor": duration / float(np.median(walls)),
+            "real_time_factor": simulated / float(np.median(walls)),
         }
     return out
 
@@ -497,6 +499,7 @@ def main(argv: list[str] | None = None) -> int:
                 "scenario": f"set2_{p.lower()}",
                 "duration_s": cl[p]["duration_s"],
                 "simulated_s": cl[p]["simulated_s"],
+                "last_log_t_s": cl[p]["last_log_t_s"],
                 "steps": cl[p]["steps"],
                 "wall_s": cl[p]["wall_s"],
                 "step": cl[p]["step"].spread(),

@@ -207,6 +207,9 @@ def test_run_quick_writes_every_figure(tmp_path):
     for p in ("LSP", "DSP"):  # RTF and step cost are two views of the same wall time
         step_s = out["closed_loop_step_us"][p] * 1e-6
         assert out["real_time_factor"][p] == pytest.approx(1e-4 / step_s, rel=1e-9)
+        run = out["closed_loop"][p]
+        assert run["simulated_s"] == pytest.approx(run["steps"] * 1e-4)
+        assert 0 < run["last_log_t_s"] <= run["simulated_s"], "the run reached its end"
     if MJ.mujoco_available():
         assert _positive(out["mujoco_rk4_step_us"])
     else:
