@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,6 +27,23 @@ class Timing:
     def __str__(self) -> str:
         return f"{self.median_us:9.2f} µs  [{self.p10_us:.2f} .. {self.p90_us:.2f}]"
 
+    def spread(self) -> dict:
+        """The figures as plain data [µs], for JSON."""
+        return {
+            "median_us": self.median_us,
+            "p10_us": self.p10_us,
+            "p90_us": self.p90_us,
+            "p99_us": self.p99_us,
+            "samples": self.samples,
+        }
+
+
+def summarize(samples_us) -> Timing:
+    """Median, p10, p90 and p99 of per-call times [µs] (one sample per batch or per call)."""
+    samples = np.asarray(samples_us, dtype=float)
+    p10, p50, p90, p99 = np.percentile(samples, [10, 50, 90, 99])
+    return Timing(float(p50), float(p10), float(p90), float(p99), int(samples.size))
+
 
 def time_call(fn: Callable[[], object], *, repeats: int = 30, number: int = 200, warmup: int = 200) -> Timing:
     """Time ``fn()``: ``repeats`` batches of ``number`` calls, per-call µs statistics over batches."""
@@ -37,8 +55,7 @@ def time_call(fn: Callable[[], object], *, repeats: int = 30, number: int = 200,
         for _ in range(number):
             fn()
         per_call[r] = (time.perf_counter() - t0) / number * 1e6
-    p10, p50, p90, p99 = np.percentile(per_call, [10, 50, 90, 99])
-    return Timing(float(p50), float(p10), float(p90), float(p99), repeats)
+    return summarize(per_call)
 
 
 def time_each(fn: Callable[[], object], *, samples: int = 5000, warmup: int = 200) -> Timing:
@@ -52,14 +69,33 @@ def time_each(fn: Callable[[], object], *, samples: int = 5000, warmup: int = 20
         fn()
         t[i] = clock() - t0
     t *= 1e-3
-    p10, p50, p90, p99 = np.percentile(t, [10, 50, 90, 99])
-    return Timing(float(p50), float(p10), float(p90), float(p99), samples)
+    return summarize(t)
 
 
-def time_pair(
-    fn, anchor, *, repeats: int = 30, number: int = 200, warmup: int = 200
-) -> tuple[Timing, Timing]:
-    """Time ``fn`` and its ``anchor`` in interleaved batches, so machine noise hits both alike."""
+class PairTiming(NamedTuple):
+    """A figure and its anchor timed in interleaved batches, and their ratio.
+
+    ``ratio`` is the median over batches of (figure's batch / the anchor's batch right after
+    it), with its 10th and 90th percentiles: a burst of machine noise that slows both
+    members of a pair cancels out, where the ratio of the two medians would keep it.
+    """
+
+    fn: Timing
+    anchor: Timing
+    ratio: float
+    ratio_p10: float
+    ratio_p90: float
+
+    def ratio_str(self) -> str:
+        return f"{self.ratio:6.2f}x [{self.ratio_p10:.2f} .. {self.ratio_p90:.2f}]"
+
+    def spread(self) -> dict:
+        return {"ratio": self.ratio, "ratio_p10": self.ratio_p10, "ratio_p90": self.ratio_p90}
+
+
+def time_pair_ratio(fn, anchor, *, repeats: int = 30, number: int = 200, warmup: int = 200) -> PairTiming:
+    """Time ``fn`` and its ``anchor`` in interleaved batches (``repeats`` batches of ``number``
+    calls each, after ``warmup`` calls of each), so machine noise hits both alike."""
     for _ in range(warmup):
         fn()
         anchor()
@@ -70,8 +106,14 @@ def time_pair(
             for _ in range(number):
                 f()
             out[i, r] = (time.perf_counter() - t0) / number * 1e6
-    stats = []
-    for row in out:
-        p10, p50, p90, p99 = np.percentile(row, [10, 50, 90, 99])
-        stats.append(Timing(float(p50), float(p10), float(p90), float(p99), repeats))
-    return stats[0], stats[1]
+    p10, p50, p90 = np.percentile(out[0] / out[1], [10, 50, 90])
+    return PairTiming(summarize(out[0]), summarize(out[1]), float(p50), float(p10), float(p90))
+
+
+def time_pair(
+    fn, anchor, *, repeats: int = 30, number: int = 200, warmup: int = 200
+) -> tuple[Timing, Timing]:
+    """Time ``fn`` and its ``anchor`` in interleaved batches, so machine noise hits both alike
+    (:func:`time_pair_ratio` without the ratio)."""
+    pair = time_pair_ratio(fn, anchor, repeats=repeats, number=number, warmup=warmup)
+    return pair.fn, pair.anchor
