@@ -44,9 +44,11 @@ __all__ = [
     "ExoModel",
     "FrameArrays",
     "FramePose",
+    "PlanarTree",
     "RigidBodyModel",
     "joints_from_paper",
     "joints_to_paper",
+    "planar_tree",
 ]
 
 #: Names of the three root joints added in front of the URDF chain (x_l, y_l, theta_l).
@@ -139,6 +141,96 @@ class DynamicsTerms(NamedTuple):
     B_a: np.ndarray
     jacobians: FrameArrays
     drifts: FrameArrays
+
+
+class PlanarTree(NamedTuple):
+    """A planar Pinocchio model as the arrays of the compiled kernel ``exo_pin._kernels.planar``.
+
+    Attributes:
+        JT: per joint ``[tx, ty, tz, theta, ax, ay, m, cx, cy, Izz]`` [m, rad, -, kg, m, kg m^2],
+            shape (njoints, 10): placement in the parent joint frame, in-plane prismatic
+            axis, body mass, centre of mass (joint frame) and inertia about it; row 0 (the
+            universe) holds gravity ``(gx, gy)`` [m/s^2] in columns 0, 1.
+        JI: per joint ``[parent, kind, idx_v]``, shape (njoints, 3), kind 0 fixed,
+            1 prismatic, 2 revolute (``exo_pin._kernels.planar.FIXED`` ...).
+        FT: per frame ``[tx, ty, tz, theta]`` in its parent joint frame, shape (nframes, 4).
+        FP: per frame its parent joint, shape (nframes,).
+        KS: a work array for the kinematic state, shape (njoints, 12) (not thread-safe).
+    """
+
+    JT: np.ndarray
+    JI: np.ndarray
+    FT: np.ndarray
+    FP: np.ndarray
+    KS: np.ndarray
+
+
+def _z_angle(R: np.ndarray, tol: float = 1e-14) -> float | None:
+    """The angle of a rotation about +z, or None when R is not one."""
+    if abs(R[2, 2] - 1.0) > tol or max(abs(R[0, 2]), abs(R[1, 2]), abs(R[2, 0]), abs(R[2, 1])) > tol:
+        return None
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+def planar_tree(model: pin.Model) -> PlanarTree | None:
+    """The arrays of the compiled planar kernel for ``model``, or None when the model is not
+    planar about +z (a joint other than an in-plane prismatic or a revolute about z, a
+    placement that is not a rotation about z, gravity or a joint axis out of the plane).
+
+    Read once: change the model afterwards (e.g. its inertias) and build a new tree.
+    """
+    from ._kernels import planar as _kpl
+
+    g = model.gravity
+    if abs(g.linear[2]) > 0.0 or np.any(g.angular != 0.0):
+        return None
+    nj = model.njoints
+    JT = np.zeros((nj, 10))
+    JI = np.zeros((nj, 3), dtype=np.int64)
+    JT[0, 0], JT[0, 1] = g.linear[0], g.linear[1]
+    for i in range(1, nj):
+        joint = model.joints[i]
+        name = joint.shortname()
+        if joint.nq != 1 or joint.nv != 1:
+            return None
+        axis = (0.0, 0.0)
+        if name in ("JointModelRZ",):
+            kind = _kpl.REVOLUTE
+        elif name == "JointModelRevoluteUnaligned" and np.allclose(
+            joint.axis, (0.0, 0.0, 1.0), atol=0, rtol=0
+        ):
+            kind = _kpl.REVOLUTE
+        elif name == "JointModelPX":
+            kind, axis = _kpl.PRISMATIC, (1.0, 0.0)
+        elif name == "JointModelPY":
+            kind, axis = _kpl.PRISMATIC, (0.0, 1.0)
+        elif name == "JointModelPrismaticUnaligned" and joint.axis[2] == 0.0:
+            kind, axis = _kpl.PRISMATIC, (float(joint.axis[0]), float(joint.axis[1]))
+        else:
+            return None
+        P = model.jointPlacements[i]
+        th = _z_angle(P.rotation)
+        if th is None:
+            return None
+        inertia = model.inertias[i]
+        Ic = inertia.inertia  # about the centre of mass; only Izz acts in planar motion about z
+        c = inertia.lever
+        t = P.translation
+        JT[i] = (t[0], t[1], t[2], th, axis[0], axis[1], inertia.mass, c[0], c[1], Ic[2, 2])
+        JI[i] = (model.parents[i], kind, joint.idx_v)
+    nf = len(model.frames)
+    FT = np.zeros((nf, 4))
+    FP = np.zeros(nf, dtype=np.int64)
+    for k, f in enumerate(model.frames):
+        th = _z_angle(f.placement.rotation)
+        if th is None:
+            return None
+        t = f.placement.translation
+        FT[k] = (t[0], t[1], t[2], th)
+        FP[k] = f.parentJoint
+    for arr in (JT, JI, FT, FP):
+        arr.flags.writeable = False
+    return PlanarTree(JT, JI, FT, FP, np.zeros((nj, _kpl.KS_COLUMNS)))
 
 
 def _parse_urdf(path: Path) -> tuple[list[str], str]:
@@ -268,6 +360,16 @@ class RigidBodyModel:
         B_a = np.zeros((nv, nv - 6))
         B_a[6:, :] = np.eye(nv - 6)
         return cls(model, B_a)
+
+    @property
+    def planar_tree(self) -> PlanarTree | None:
+        """The compiled planar kernel's arrays (:func:`planar_tree`) of this robot's model,
+        built on first use; None when the robot is not planar."""
+        hit = self._cache.get("planar_tree")
+        if hit is None or hit[0] is not self.model:
+            hit = (self.model, planar_tree(self.model) if self.planar else None)
+            self._cache["planar_tree"] = hit
+        return hit[1]
 
     def frame_id(self, name: str) -> int:
         """Pinocchio frame index of a named frame; UnknownNameError lists the known ones."""

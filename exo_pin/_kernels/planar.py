@@ -1,0 +1,330 @@
+"""A compiled planar rigid-body kernel: kinematics and dynamics of a sagittal tree.
+
+For a model whose joints are all planar about +z (1-DoF prismatic joints along an in-plane
+axis and revolute joints about z, every joint and frame placement a rotation about z, gravity
+in the plane), the whole of what the simulator and the controllers ask of Pinocchio reduces to
+2-D arithmetic that a compiled loop does in about a microsecond:
+
+- forward kinematics: each joint's world pose, angular rate ``w``, origin velocity and
+  classical origin acceleration at zero joint acceleration (:func:`forward`);
+- frames: pose, planar Jacobian (rows vx, vy, wz of Pinocchio's LOCAL_WORLD_ALIGNED frame
+  Jacobian), its time derivative, and the classical drift ``J' v`` (:func:`frame_pose`,
+  :func:`frame_jacobian`, :func:`frame_jacobian_dot`, :func:`frame_drift`);
+- dynamics (:func:`mass_matrix`, :func:`bias_terms`): with ``J_c,b`` the (2, nv) Jacobian of
+  body b's centre of mass and ``J_w`` its angular row (1 in revolute columns),
+
+      M = sum_b m_b J_c,b^T J_c,b + I_zz,b J_w,b^T J_w,b          (Eq. 2, M)
+      G = -sum_b m_b J_c,b^T g                                    (Eq. 2, G)
+      nle = sum_b m_b J_c,b^T (a_c,b - g)                         (RNEA at q'' = 0)
+      C = sum_b m_b J_c,b^T J_c,b'                                (Christoffel-consistent)
+
+  so ``C v + G = nle`` and ``M' = C + C^T`` (``M' - 2C`` skew). In the plane the rotational
+  inertia adds nothing to ``C``: ``J_w`` is constant and ``w x (I w)`` has no z part.
+
+The tree is the arrays of :class:`exo_pin.model.PlanarTree` (built once per model by
+:func:`exo_pin.model.planar_tree`): ``JT`` (nj, 10) float per joint
+``[tx, ty, tz, theta, ax, ay, m, cx, cy, Izz]`` (placement in the parent joint frame, in-plane
+prismatic axis in the joint frame, body mass, centre of mass in the joint frame, rotational
+inertia about the centre of mass), row 0 (the universe) holding gravity ``(gx, gy)`` in
+columns 0, 1; ``JI`` (nj, 3) int ``[parent, kind, idx_v]`` (kind FIXED, PRISMATIC, REVOLUTE);
+``FT`` (nf, 4) float frame placements ``[tx, ty, tz, theta]`` in their parent joint frames;
+``FP`` (nf,) int the frames' parent joints. The kinematic state ``KS`` (nj, 12) holds per
+joint the columns named below (``C_COS`` ...).
+
+The reference is Pinocchio (``crba``, ``nonLinearEffects``, ``computeCoriolisMatrix``,
+``getFrameJacobian``, ``getFrameJacobianTimeVariation``, ``getFrameClassicalAcceleration``,
+``oMf``); tests/test_planar_kernel.py holds them together to ~1e-12.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Joint kinds (JI column 1).
+FIXED, PRISMATIC, REVOLUTE = 0, 1, 2
+# JT columns.
+T_X, T_Y, T_Z, T_TH, AX_X, AX_Y, MASS, COM_X, COM_Y, IZZ = range(10)
+# JI columns.
+PARENT, KIND, IDX_V = range(3)
+# KS columns: world rotation (cos, sin), origin (x, y, z), angular rate, origin velocity,
+# classical origin acceleration at zero q'', prismatic axis in the world.
+C_COS, C_SIN, C_PX, C_PY, C_PZ, C_W, C_VX, C_VY, C_AX, C_AY, C_EX, C_EY = range(12)
+KS_COLUMNS = 12
+
+
+@njit(cache=True, nogil=True)
+def forward(JT, JI, q, v, KS):
+    """Forward kinematics with velocities (and drifts at q'' = 0) of every joint into KS (nj, 12).
+
+    q, v: (nv,) [m or rad, m/s or rad/s]. Velocity columns are zero when v is.
+    """
+    nj = JT.shape[0]
+    for c in range(KS_COLUMNS):
+        KS[0, c] = 0.0
+    KS[0, C_COS] = 1.0
+    for i in range(1, nj):
+        lam = JI[i, PARENT]
+        cl = KS[lam, C_COS]
+        sl = KS[lam, C_SIN]
+        wl = KS[lam, C_W]
+        tx = JT[i, T_X]
+        ty = JT[i, T_Y]
+        rx = cl * tx - sl * ty  # R_lambda t (world)
+        ry = sl * tx + cl * ty
+        th = JT[i, T_TH]
+        ct = math.cos(th)
+        st = math.sin(th)
+        c = cl * ct - sl * st  # R_lambda Rz(theta)
+        s = sl * ct + cl * st
+        kind = JI[i, KIND]
+        ex = 0.0
+        ey = 0.0
+        w = wl
+        vx_rel = 0.0
+        vy_rel = 0.0
+        ax_cor = 0.0
+        ay_cor = 0.0
+        if kind == PRISMATIC:
+            k = JI[i, IDX_V]
+            ex = c * JT[i, AX_X] - s * JT[i, AX_Y]
+            ey = s * JT[i, AX_X] + c * JT[i, AX_Y]
+            rx += ex * q[k]
+            ry += ey * q[k]
+            vx_rel = ex * v[k]
+            vy_rel = ey * v[k]
+            ax_cor = -2.0 * wl * vy_rel  # 2 w x (e q')
+            ay_cor = 2.0 * wl * vx_rel
+        elif kind == REVOLUTE:
+            k = JI[i, IDX_V]
+            cq = math.cos(q[k])
+            sq = math.sin(q[k])
+            c, s = c * cq - s * sq, s * cq + c * sq
+            w = wl + v[k]
+        KS[i, C_COS] = c
+        KS[i, C_SIN] = s
+        KS[i, C_PX] = KS[lam, C_PX] + rx
+        KS[i, C_PY] = KS[lam, C_PY] + ry
+        KS[i, C_PZ] = KS[lam, C_PZ] + JT[i, T_Z]
+        KS[i, C_W] = w
+        KS[i, C_VX] = KS[lam, C_VX] - wl * ry + vx_rel  # v + w x r
+        KS[i, C_VY] = KS[lam, C_VY] + wl * rx + vy_rel
+        w2 = wl * wl
+        KS[i, C_AX] = KS[lam, C_AX] - w2 * rx + ax_cor  # a - w^2 r (+ Coriolis)
+        KS[i, C_AY] = KS[lam, C_AY] - w2 * ry + ay_cor
+        KS[i, C_EX] = ex
+        KS[i, C_EY] = ey
+
+
+@njit(cache=True, nogil=True)
+def frame_pose(FT, FP, KS, f, out):
+    """World pose of frame f into out (5,): x, y, z [m], cos, sin of its angle."""
+    i = FP[f]
+    c = KS[i, C_COS]
+    s = KS[i, C_SIN]
+    tx = FT[f, 0]
+    ty = FT[f, 1]
+    out[0] = KS[i, C_PX] + c * tx - s * ty
+    out[1] = KS[i, C_PY] + s * tx + c * ty
+    out[2] = KS[i, C_PZ] + FT[f, 2]
+    th = FT[f, 3]
+    if th == 0.0:
+        out[3] = c
+        out[4] = s
+    else:
+        ct = math.cos(th)
+        st = math.sin(th)
+        out[3] = c * ct - s * st
+        out[4] = s * ct + c * st
+
+
+@njit(cache=True, nogil=True)
+def _point(FT, FP, KS, f):
+    i = FP[f]
+    c = KS[i, C_COS]
+    s = KS[i, C_SIN]
+    tx = FT[f, 0]
+    ty = FT[f, 1]
+    return KS[i, C_PX] + c * tx - s * ty, KS[i, C_PY] + s * tx + c * ty
+
+
+@njit(cache=True, nogil=True)
+def point_jacobian(JI, KS, i, px, py, Jp):
+    """Planar Jacobian (vx, vy, wz) of the world point (px, py) carried by joint i into Jp (3, nv)."""
+    nv = Jp.shape[1]
+    for r in range(3):
+        for k in range(nv):
+            Jp[r, k] = 0.0
+    j = i
+    while j > 0:
+        kind = JI[j, KIND]
+        k = JI[j, IDX_V]
+        if kind == REVOLUTE:
+            Jp[0, k] = -(py - KS[j, C_PY])
+            Jp[1, k] = px - KS[j, C_PX]
+            Jp[2, k] = 1.0
+        elif kind == PRISMATIC:
+            Jp[0, k] = KS[j, C_EX]
+            Jp[1, k] = KS[j, C_EY]
+        j = JI[j, PARENT]
+
+
+@njit(cache=True, nogil=True)
+def frame_jacobian(JI, FT, FP, KS, f, Jp):
+    """Planar Jacobian of frame f (rows 0, 1, 5 of the LWA frame Jacobian) into Jp (3, nv)."""
+    px, py = _point(FT, FP, KS, f)
+    point_jacobian(JI, KS, FP[f], px, py, Jp)
+
+
+@njit(cache=True, nogil=True)
+def _point_velocity(KS, i, px, py):
+    w = KS[i, C_W]
+    return KS[i, C_VX] - w * (py - KS[i, C_PY]), KS[i, C_VY] + w * (px - KS[i, C_PX])
+
+
+@njit(cache=True, nogil=True)
+def frame_jacobian_dot(JI, FT, FP, KS, f, Jd):
+    """Time derivative of frame f's planar LWA Jacobian along v into Jd (3, nv)."""
+    nv = Jd.shape[1]
+    for r in range(3):
+        for k in range(nv):
+            Jd[r, k] = 0.0
+    i = FP[f]
+    px, py = _point(FT, FP, KS, f)
+    vx, vy = _point_velocity(KS, i, px, py)
+    j = i
+    while j > 0:
+        kind = JI[j, KIND]
+        k = JI[j, IDX_V]
+        if kind == REVOLUTE:
+            Jd[0, k] = -(vy - KS[j, C_VY])
+            Jd[1, k] = vx - KS[j, C_VX]
+        elif kind == PRISMATIC:
+            wl = KS[JI[j, PARENT], C_W]
+            Jd[0, k] = -wl * KS[j, C_EY]
+            Jd[1, k] = wl * KS[j, C_EX]
+        j = JI[j, PARENT]
+
+
+@njit(cache=True, nogil=True)
+def frame_drift(FT, FP, KS, f, out):
+    """Classical drift J' v of frame f (vx', vy', wz' at q'' = 0) into out (3,)."""
+    i = FP[f]
+    px, py = _point(FT, FP, KS, f)
+    w = KS[i, C_W]
+    w2 = w * w
+    out[0] = KS[i, C_AX] - w2 * (px - KS[i, C_PX])
+    out[1] = KS[i, C_AY] - w2 * (py - KS[i, C_PY])
+    out[2] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def _com(JT, KS, i):
+    c = KS[i, C_COS]
+    s = KS[i, C_SIN]
+    cx = JT[i, COM_X]
+    cy = JT[i, COM_Y]
+    return KS[i, C_PX] + c * cx - s * cy, KS[i, C_PY] + s * cx + c * cy
+
+
+@njit(cache=True, nogil=True)
+def mass_matrix(JT, JI, KS, M):
+    """Joint-space inertia M (nv, nv), both triangles (Eq. 2)."""
+    nv = M.shape[0]
+    for a in range(nv):
+        for b in range(nv):
+            M[a, b] = 0.0
+    nj = JT.shape[0]
+    cols = np.empty(nv, dtype=np.int64)
+    jx = np.empty(nv)
+    jy = np.empty(nv)
+    rev = np.empty(nv)
+    for i in range(1, nj):
+        m = JT[i, MASS]
+        Izz = JT[i, IZZ]
+        if m == 0.0 and Izz == 0.0:
+            continue
+        px, py = _com(JT, KS, i)
+        n = 0
+        j = i
+        while j > 0:
+            kind = JI[j, KIND]
+            if kind == REVOLUTE:
+                cols[n] = JI[j, IDX_V]
+                jx[n] = -(py - KS[j, C_PY])
+                jy[n] = px - KS[j, C_PX]
+                rev[n] = 1.0
+                n += 1
+            elif kind == PRISMATIC:
+                cols[n] = JI[j, IDX_V]
+                jx[n] = KS[j, C_EX]
+                jy[n] = KS[j, C_EY]
+                rev[n] = 0.0
+                n += 1
+            j = JI[j, PARENT]
+        for a in range(n):
+            for b in range(n):
+                M[cols[a], cols[b]] += m * (jx[a] * jx[b] + jy[a] * jy[b]) + Izz * (rev[a] * rev[b])
+
+
+@njit(cache=True, nogil=True)
+def bias_terms(JT, JI, KS, nle, G, C, with_coriolis):
+    """Nonlinear effects nle = C v + G (nv,), gravity G (nv,) and, when asked, the
+    Christoffel-consistent Coriolis matrix C (nv, nv) (Eq. 2). KS from :func:`forward` at (q, v)."""
+    nv = nle.shape[0]
+    for a in range(nv):
+        nle[a] = 0.0
+        G[a] = 0.0
+    if with_coriolis:
+        for a in range(nv):
+            for b in range(nv):
+                C[a, b] = 0.0
+    gx = JT[0, 0]
+    gy = JT[0, 1]
+    nj = JT.shape[0]
+    cols = np.empty(nv, dtype=np.int64)
+    jx = np.empty(nv)
+    jy = np.empty(nv)
+    dx = np.empty(nv)
+    dy = np.empty(nv)
+    for i in range(1, nj):
+        m = JT[i, MASS]
+        if m == 0.0:
+            continue
+        px, py = _com(JT, KS, i)
+        w = KS[i, C_W]
+        rx = px - KS[i, C_PX]
+        ry = py - KS[i, C_PY]
+        cvx = KS[i, C_VX] - w * ry  # centre-of-mass velocity
+        cvy = KS[i, C_VY] + w * rx
+        fx = m * (KS[i, C_AX] - w * w * rx - gx)  # m (a_c - g)
+        fy = m * (KS[i, C_AY] - w * w * ry - gy)
+        n = 0
+        j = i
+        while j > 0:
+            kind = JI[j, KIND]
+            if kind == REVOLUTE:
+                cols[n] = JI[j, IDX_V]
+                jx[n] = -(py - KS[j, C_PY])
+                jy[n] = px - KS[j, C_PX]
+                dx[n] = -(cvy - KS[j, C_VY])
+                dy[n] = cvx - KS[j, C_VX]
+                n += 1
+            elif kind == PRISMATIC:
+                cols[n] = JI[j, IDX_V]
+                jx[n] = KS[j, C_EX]
+                jy[n] = KS[j, C_EY]
+                wl = KS[JI[j, PARENT], C_W]
+                dx[n] = -wl * KS[j, C_EY]
+                dy[n] = wl * KS[j, C_EX]
+                n += 1
+            j = JI[j, PARENT]
+        for a in range(n):
+            ca = cols[a]
+            nle[ca] += jx[a] * fx + jy[a] * fy
+            G[ca] -= m * (jx[a] * gx + jy[a] * gy)
+            if with_coriolis:
+                for b in range(n):
+                    C[ca, cols[b]] += m * (jx[a] * dx[b] + jy[a] * dy[b])
