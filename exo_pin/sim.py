@@ -290,6 +290,11 @@ class Plant:
             if fx is not None:
                 x, u = fx
                 Kd = self._fast_cache["rk4"][2]
+                pl = self._fast_cache["planar"]
+                if pl is not None:
+                    if self._planar_eval(t, x, u, Kd, pl, outputs):
+                        return Kd[0].copy()
+                    return self._derivative_reference(t, x, u, outputs)
                 self._fast_eval(t, x, u, Kd, 0, -1, x, 0.0, x, outputs)
                 return Kd[0].copy()
         return self._derivative_reference(t, x, u, outputs)
@@ -339,6 +344,11 @@ class Plant:
                 dt = float(dt)
                 K, xs, _ = self._fast_cache["rk4"]
                 out = np.empty(x.shape[0])
+                pl = self._fast_cache["planar"]
+                if pl is not None:
+                    if self._planar_step(t, x, u, dt, K, xs, out, pl, outputs):
+                        return out
+                    return self._rk4_reference(t, x, u, dt, outputs)
                 ev = self._fast_eval
                 ev(t, x, u, K, 0, 0, x, dt, xs, outputs)
                 ev(t + 0.5 * dt, xs, u, K, 1, 1, x, dt, xs, None)
@@ -450,6 +460,12 @@ class Plant:
             plan=plan,
         )
         c["rk4"] = (K, np.zeros(n), np.zeros((1, n)))
+        tree = exo.planar_tree
+        c["planar"] = None
+        if tree is not None and _kp.planar_supported(si):
+            fr = np.array([plan.c0, plan.c1, *hm_ids], dtype=np.int64)
+            # Hh: the human's poses and velocities at t, t + dt/2, t + dt (zero without a human)
+            c["planar"] = (tree, fr, np.zeros((6, 9)), np.zeros(_kp.AUX_SIZE), np.empty(27), np.empty(2))
         c["ev"] = (
             model,
             data,
@@ -468,10 +484,87 @@ class Plant:
         )
         return True
 
+    def _human_rows(self, Hh, k, t) -> bool:
+        """The human's poses and velocities at t into rows 2k, 2k + 1 of Hh; False when they
+        are not two (9,) vectors (the reference path then runs and raises)."""
+        h = self.human.at(t)
+        p, w = h.poses, h.velocities
+        if not (_is_vec9(p) and _is_vec9(w)):
+            return False
+        Hh[2 * k] = p
+        Hh[2 * k + 1] = w
+        return True
+
+    def _planar_step(self, t, x, u, dt, K, xs, out, pl, outputs) -> bool:
+        """One RK4 step in one compiled call (exo_pin._kernels.plant.planar_rk4); False to
+        redo it on the reference path."""
+        tree, fr, Hh, aux0, _, _ = pl
+        if self.human is not None and not (
+            self._human_rows(Hh, 0, t)
+            and self._human_rows(Hh, 1, t + 0.5 * dt)
+            and self._human_rows(Hh, 2, t + dt)
+        ):
+            return False
+        W, si = self._fast_cache["ev"][7:9]
+        status, _ = _kp.planar_rk4(
+            x, u, dt, Hh, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, K, xs, out, aux0
+        )
+        if status != 0:
+            return False
+        if outputs is not None:
+            self._planar_outputs(x, K[0], aux0, Hh[0].copy(), outputs)
+        return True
+
+    def _planar_eval(self, t, x, u, Kd, pl, outputs) -> bool:
+        """One right-hand-side evaluation at (t, x) into Kd[0] on the planar kernel."""
+        tree, fr, Hh, _, _, _ = pl
+        if self.human is not None and not self._human_rows(Hh, 0, t):
+            return False
+        W, si, aux = self._fast_cache["ev"][7:10]
+        status = _kp.planar_stage(
+            x, u, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, Hh[0], Hh[1], W, si, Kd, 0
+        )
+        if status != 0:
+            return False
+        if outputs is not None:
+            self._planar_outputs(x, Kd[0], aux, Hh[0].copy(), outputs)
+        return True
+
+    def _planar_outputs(self, x, dx, aux, hpose, outputs) -> None:
+        """Fill ``outputs`` (as the reference path does) from a planar evaluation at x."""
+        plan = self._fast_cache["plan"]
+        m = len(plan.crow)
+        if any(foot[4] is not None for foot in plan.feet):  # heel/toe wrenches shift to the sole
+            _fk(self.exo.model, self.exo.data, x[0:9])
+        lam = aux[_kp.AUX_LAM : _kp.AUX_LAM + m].copy()
+        fd = constrained._fast_result(self.exo, self.phase, plan, dx[9:18].copy(), lam)
+        human = self.human is not None
+        outputs["tau"] = aux[_kp.AUX_TAU : _kp.AUX_TAU + 6].copy()
+        outputs["F_hm"] = aux[_kp.AUX_F : _kp.AUX_F + 9].copy() if human else self._zero_F
+        outputs["x_h"] = hpose if human else None
+        outputs["F_L"] = fd.F_L
+        outputs["F_R"] = fd.F_R
+        outputs["dynamics"] = fd
+
     def _interaction_fast(self, t, q, v):
         """Plant.interaction on the compiled path; None to fall back to the reference."""
         if not self._fast_ready():
             return None
+        pl = self._fast_cache["planar"]
+        if pl is not None:
+            h = self.human.at(t)
+            hpose, hvel = h.poses, h.velocities
+            if not (_is_vec9(hpose) and _is_vec9(hvel) and _is_vec9(q) and _is_vec9(v)):
+                return None
+            tree, fr, _, _, out, _ = pl
+            W, si = self._fast_cache["ev"][7:9]
+            _kp.planar_interaction(
+                q, v, hpose, hvel, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, out
+            )
+            F = out[0:9].copy()
+            if not math.isfinite(F.dot(F) + hvel.dot(hvel) + q.dot(q) + v.dot(v)):
+                return None  # the reference raises the documented error
+            return F, hpose
         model, data, Jw, _, _, _, hm_ids, W, si, *_ = self._fast_cache["ev"]
         h = self.human.at(t)
         hpose, hvel = h.poses, h.velocities
@@ -592,6 +685,13 @@ class Plant:
         except (KeyError, AttributeError, TypeError):
             return None
         q = x[0:9]
+        pl = c["planar"]
+        if pl is not None:
+            tree, fr, _, _, _, out = pl
+            ok = _kp.planar_constraint_residual(
+                q, x[9:18], T0, T1, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, si, out
+            )
+            return (float(out[0]), float(out[1])) if ok else None
         _fk(model, data, q)
         _jacobians(model, data)
         H0 = _placement(model, data, c0).homogeneous

@@ -22,6 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
+from . import planar as _kpl
+
 # Rows of the packed hydraulic parameters, see exo_pin.hydraulics._packed_parameters.
 AB2, TWO_AB, SAB, PHI0, SIGN, CAP_AREA, ROD_AREA, V01, V02, XMIN, STROKE, LEAK, VISC, KQ, SCALARS = range(15)
 # Columns of the SCALARS row.
@@ -500,3 +502,216 @@ def plant_stage(
         dx[i] = v[i]
     rk4_update(x0, K, stage, dt, xs_out)
     return OK
+
+
+# ----------------------------------------------------------------------------- planar path
+# The same stage on the compiled planar rigid-body kernel (exo_pin._kernels.planar) instead
+# of Pinocchio: one compiled call per RK4 step. ``fr`` (5,) holds the frame ids of the (up to
+# two) contacts (-1 when absent) and of back, l_cuff, r_cuff; ``Hh`` (6, 9) the human's poses
+# and velocities at t, t + dt/2 and t + dt (rows pose, velocity per time).
+
+
+@njit(cache=True, nogil=True)
+def _planar_row(r):
+    if r == 0:
+        return 0
+    if r == 1:
+        return 1
+    if r == 5:
+        return 2
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def planar_supported(si):
+    """True when every locked row is in the plane (vx, vy, wz)."""
+    m = si[I_M]
+    for r in range(m):
+        if _planar_row(si[I_ROWS + r]) < 0:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev):
+    """x_e (9,), x_e' = J_hm v (9,) and the planar Jacobians Jh (3, 3, nv) of back, l_cuff,
+    r_cuff from the kinematic state KS."""
+    nv = v.shape[0]
+    pose = np.empty(5)
+    for k in range(3):
+        f = fr[2 + k]
+        _kpl.frame_pose(FT, FP, KS, f, pose)
+        ep[3 * k] = pose[0]
+        ep[3 * k + 1] = pose[1]
+        ep[3 * k + 2] = math.atan2(pose[4], pose[3])
+        _kpl.frame_jacobian(JI, FT, FP, KS, f, Jh[k])
+        for r in range(3):
+            acc = 0.0
+            for i in range(nv):
+                acc += Jh[k, r, i] * v[i]
+            ev[3 * k + r] = acc
+
+
+@njit(cache=True, nogil=True)
+def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
+    """The plant's state derivative at xs into K[row] on the planar kernel (as
+    :func:`plant_stage`, without the RK4 update). Returns OK, NON_FINITE, NOT_PD or SINGULAR."""
+    nv = xs.shape[0] // 2 - (6 if si[I_VALVE] != 0 else 0) - 6
+    n_hyd = N_HYD_ROWS * 6
+    w_gains = W_B + nv * 6
+    w_aux = w_gains + 18
+    hp = W[W_HYD:n_hyd].reshape((N_HYD_ROWS, 6))
+    B = W[W_B:w_gains].reshape((nv, 6))
+    gains = W[w_gains:w_aux].reshape((2, 9))
+    aux = W[w_aux : w_aux + AUX_SIZE]
+    valve_dynamics = si[I_VALVE] != 0
+    m = si[I_M]
+    dx = K[row]
+    q = xs[0:nv]
+    v = xs[nv : 2 * nv]
+    s = 2 * nv
+    P1 = xs[s : s + 6]
+    P2 = xs[s + 6 : s + 12]
+    tau = aux[AUX_TAU : AUX_TAU + 6]
+    F = aux[AUX_F : AUX_F + 9]
+    ep = aux[AUX_POSE : AUX_POSE + 9]
+    lam = aux[AUX_LAM : AUX_LAM + m]
+    finite = 0.0
+    for i in range(2 * nv):
+        finite += xs[i] * 0.0
+    if finite != 0.0:
+        return NON_FINITE
+    _kpl.forward(JT, JI, q, v, KS)
+    x_v = xs[s + 12 : s + 18] if valve_dynamics else u
+    hydraulic_rhs(hp, q[nv - 6 :], v[nv - 6 :], P1, P2, x_v, tau, dx[s : s + 6], dx[s + 6 : s + 12])
+    if valve_dynamics:
+        valve_rhs(hp, xs[s + 12 : s + 18], xs[s + 18 : s + 24], u, dx[s + 12 : s + 18], dx[s + 18 : s + 24])
+    for j in range(6):
+        finite += tau[j] * 0.0
+    M = np.empty((nv, nv))
+    nle = np.empty(nv)
+    G = np.empty(nv)
+    _kpl.mass_matrix(JT, JI, KS, M)
+    _kpl.bias_terms(JT, JI, KS, nle, G, M, False)
+    rhs = np.empty(nv)
+    for i in range(nv):
+        acc = 0.0
+        for j in range(6):
+            acc += B[i, j] * tau[j]
+        rhs[i] = acc - nle[i]
+    if si[I_HUMAN] != 0:
+        ev = np.empty(9)
+        Jh = np.empty((3, 3, nv))
+        _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev)
+        spring_wrench(h_pose, h_vel, ep, ev, gains, si[I_DAMPED] != 0, F)
+        for i in range(9):
+            finite += F[i] * 0.0 + h_vel[i] * 0.0
+        for i in range(nv):  # J_hm^T F_hm
+            acc = 0.0
+            for k in range(3):
+                acc += Jh[k, 0, i] * F[3 * k] + Jh[k, 1, i] * F[3 * k + 1] + Jh[k, 2, i] * F[3 * k + 2]
+            rhs[i] += acc
+    else:
+        for i in range(9):
+            F[i] = 0.0
+    if finite != 0.0:  # NaN: something above was not finite
+        return NON_FINITE
+    Jc = np.empty((m, nv))
+    gamma = np.empty(m)
+    Jf = np.empty((2, 3, nv))
+    af = np.empty((2, 3))
+    for c in range(2):
+        f = fr[c]
+        if f >= 0:
+            _kpl.frame_jacobian(JI, FT, FP, KS, f, Jf[c])
+            _kpl.frame_drift(FT, FP, KS, f, af[c])
+    for r in range(m):
+        pr = _planar_row(si[I_ROWS + r])
+        c = si[I_ROWS + m + r]
+        for i in range(nv):
+            Jc[r, i] = Jf[c, pr, i]
+        gamma[r] = af[c, pr]
+    status = kkt_solve(M, rhs, Jc, gamma, dx[nv : 2 * nv], lam)
+    if status != OK:
+        return status
+    for i in range(nv):
+        dx[i] = v[i]
+    return OK
+
+
+@njit(cache=True, nogil=True)
+def planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
+    """One RK4 step of the plant on the planar kernel: ``out`` = the state after dt [s].
+
+    Stage 0's outputs (tau, F_hm, x_e, lambda: W's aux block) are copied to aux0. Returns
+    (OK, -1), or (status, stage) of the first failing evaluation (the caller then redoes the
+    step on the reference path, which raises the documented error).
+    """
+    nv = xs.shape[0] // 2 - (6 if si[I_VALVE] != 0 else 0) - 6
+    w_aux = W_B + nv * 6 + 18
+    for stage in range(4):
+        hs = 0 if stage == 0 else (1 if stage < 3 else 2)
+        src = x if stage == 0 else xs
+        status = planar_stage(src, u, JT, JI, FT, FP, KS, fr, Hh[2 * hs], Hh[2 * hs + 1], W, si, K, stage)
+        if status != OK:
+            return status, stage
+        if stage == 0:
+            for i in range(AUX_SIZE):
+                aux0[i] = W[w_aux + i]
+        rk4_update(x, K, stage, dt, out if stage == 3 else xs)
+    return OK, -1
+
+
+@njit(cache=True, nogil=True)
+def planar_interaction(q, v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
+    """The interface wrench at (q, v) on the planar kernel (Plant.interaction): out (27,) =
+    F_hm (9), x_e (9), x_e' (9)."""
+    nv = q.shape[0]
+    _kpl.forward(JT, JI, q, v, KS)
+    Jh = np.empty((3, 3, nv))
+    _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, out[9:18], out[18:27])
+    w_gains = W_B + nv * 6
+    gains = W[w_gains : w_gains + 18].reshape((2, 9))
+    spring_wrench(h_pose, h_vel, out[9:18], out[18:27], gains, si[I_DAMPED] != 0, out[0:9])
+
+
+@njit(cache=True, nogil=True)
+def planar_constraint_residual(q, v, T0, T1, JT, JI, FT, FP, KS, fr, si, out):
+    """:func:`constraint_residual` on the planar kernel: T0, T1 the contacts' target placements
+    (4 x 4). Writes out = (max |r|, max |J_c v|); False for a target rotation not about z."""
+    nv = q.shape[0]
+    _kpl.forward(JT, JI, q, v, KS)
+    m = si[I_M]
+    pos = 0.0
+    vel = 0.0
+    pose = np.empty(5)
+    Jp = np.empty((3, nv))
+    for r in range(m):
+        row = si[I_ROWS + r]
+        k = si[I_ROWS + m + r]
+        f = fr[k]
+        T = T0 if k == 0 else T1
+        _kpl.frame_pose(FT, FP, KS, f, pose)
+        if row < 3:
+            e = pose[row] - T[row, 3]
+        else:
+            if not (
+                T[0, 2] == 0.0 and T[1, 2] == 0.0 and T[2, 0] == 0.0 and T[2, 1] == 0.0 and T[2, 2] == 1.0
+            ):
+                return False
+            c = pose[3]
+            s = pose[4]
+            E00 = c * T[0, 0] - s * T[0, 1]  # (R R_T^T)[0, 0]
+            E10 = s * T[0, 0] + c * T[0, 1]  # (R R_T^T)[1, 0]
+            e = math.atan2(E10, E00) if row == 5 else 0.0
+        pos = _nan_max(pos, abs(e))
+        pr = _planar_row(row)
+        acc = 0.0
+        if pr >= 0:
+            _kpl.frame_jacobian(JI, FT, FP, KS, f, Jp)
+            for i in range(nv):
+                acc += Jp[pr, i] * v[i]
+        vel = _nan_max(vel, abs(acc))
+    out[0] = pos
+    out[1] = vel
+    return True
