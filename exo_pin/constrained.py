@@ -33,7 +33,7 @@ import pinocchio as pin
 from scipy.linalg.lapack import dgesv as _dgesv
 
 from . import _validate
-from ._kernels.reduction import reduce_phase
+from ._kernels.reduction import reduce_phase, reduce_phase_planar
 from .exceptions import ClosureError, ParameterError, SingularConstraintError, UnreachableStanceError
 from .model import INTERACTION_FRAMES, RigidBodyModel
 from .phases import Phase
@@ -517,6 +517,17 @@ def reduced_model(robot: RigidBodyModel, phase: Phase, q, v) -> ReducedModel:
     w = idx.work
     if not w:
         _init_work(robot, idx)
+    tree = robot.planar_tree
+    if tree is not None:  # the compiled planar kernel: one call (exo_pin._kernels.planar)
+        M_r, C_r, G_r, B_r, J_hm, S, Sdot, ok = reduce_phase_planar(
+            tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, q, v, w["cids"], w["hids"], robot.B_a,
+            idx.flat_rows, idx.dep, idx.ind, _PLANAR, 1.0 / SINGULAR_TOLERANCE**2, w["J6"], w["Jd6"], w["H6"],
+        )  # fmt: skip
+        if not ok:
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            _raise_singular(_stack_jacobian(robot, idx)[:, idx.dep], q)
+        return ReducedModel(M_r, C_r, G_r, B_r, J_hm, S, Sdot, idx.ind, idx.dep, idx.controlled_rows)
     pin.computeJointJacobiansTimeVariation(model, data, q, v)
     pin.updateFramePlacements(model, data)
     J6, Jd6, H6 = w["J6"], w["Jd6"], w["H6"]
@@ -542,6 +553,8 @@ def _init_work(robot: RigidBodyModel, idx: _PhaseIndex) -> None:
     w["J6"] = np.zeros((len(idx.contact_ids), 6, nv))
     w["Jd6"] = np.zeros((len(idx.contact_ids), 6, nv))
     w["H6"] = np.zeros((len(idx.hm_ids), 6, nv))
+    w["cids"] = np.array(idx.contact_ids, dtype=np.int64)
+    w["hids"] = np.array(idx.hm_ids, dtype=np.int64)
 
 
 def reduced_model_reference(robot: RigidBodyModel, phase: Phase, q, v) -> ReducedModel:

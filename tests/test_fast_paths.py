@@ -278,3 +278,92 @@ def test_exo_interaction_state_is_unchanged(exo, rng):
             expected = [M.translation[0], M.translation[1], math.atan2(R[1, 0], R[0, 0])]
             np.testing.assert_array_equal(state.poses[3 * k : 3 * k + 3], expected)
             np.testing.assert_array_equal(state.velocities[3 * k : 3 * k + 3], w[[0, 1, 5]])
+
+
+# ----------------------------------------------------------------------------- closed loop
+class _SwayingHuman:
+    """A human whose interaction poses sway about the exoskeleton's initial ones (for phases
+    without a paper trajectory): x_h(t) = x_h0 + a sin(w t), per component."""
+
+    def __init__(self, poses0, amplitude, omega=2 * math.pi * 2.0):
+        self.p0, self.a, self.w = np.asarray(poses0, dtype=float), np.asarray(amplitude, dtype=float), omega
+
+    def at(self, t):
+        from exo_pin.human import HumanSample
+
+        s, c = math.sin(self.w * t), math.cos(self.w * t)
+        return HumanSample(self.p0 + self.a * s, self.a * self.w * c, None, None)
+
+
+def _closed_loop(exo, hyd, phase, human, x0_q, x0_v, targets, controller_name, fast, duration):
+    from exo_pin.control.presets import build_controller
+
+    plant = sim.Plant(exo, hyd, phase, human=human, contact_targets=targets, fast=fast)
+    x0 = sim.static_initial_state(plant, x0_q, x0_v)
+    ctrl = build_controller(controller_name)
+    ctrl.high.fast = fast
+    if hasattr(ctrl.low, "fast"):
+        ctrl.low.fast = fast
+    opts = sim.SimulationOptions(duration=duration, progress=False)
+    result = sim.simulate(plant, ctrl, x0, opts)
+    if fast:  # the compiled paths did run
+        assert plant._fast_cache.get("planar") is not None, "the plant's planar step did not run"
+        assert ctrl.high._spec is not None, "FARC's compiled update did not run"
+    return result
+
+
+def _assert_logs_close(a, b, what):
+    assert a.log.n == b.log.n and a.log.names == b.log.names, what
+    for key in b.log.names:
+        x, y = a.log[key], b.log[key]
+        if key == "constraint_residual":  # round-off itself: compare absolutely
+            assert np.nanmax(np.abs(x - y)) <= 1e-12, f"{what}: constraint residual differs"
+            continue
+        if key == "phase":
+            np.testing.assert_array_equal(x, y)
+            continue
+        err = _rel(np.nan_to_num(x), np.nan_to_num(y))
+        assert err <= RTOL, f"{what}: log signal {key}: fast vs reference relative error {err:.2e}"
+
+
+#: Horizon of the closed-loop comparisons [s]. The closed loop itself amplifies round-off:
+#: C2's command is ~1e6 V/rad sensitive to the measured angles (high-gain backstepping, the
+#: backward difference of P_Ld, FARC's 1500 rad/s differentiator), so that in the *same* code
+#: one ulp more on the initial ankle angle moves the valve command by 1.4e-9 of its scale
+#: after 0.02 s (measured, FARC+C2 in LSP). Two implementations that differ in round-off can
+#: agree to 1e-9 only over a horizon shorter than that; signals that start at zero (the
+#: desired velocity) need some ticks to build the scale they are compared with.
+HORIZON = {"FARC+C2": 0.005, "FARC+C1": 0.01}
+
+
+@pytest.mark.parametrize("controller", ["FARC+C2", "FARC+C1"])
+@pytest.mark.parametrize("name", ["LSP", "DSP"])
+def test_closed_loop_matches_reference(exo, hyd, humans, controller, name):
+    """A short closed-loop run (:data:`HORIZON`) of FARC over C2 / C1 with the paper's human:
+    the fast paths (plant on the planar kernel, FARC, C2, the reduced model) and the reference
+    paths (Pinocchio and numpy) give the same log, every signal, to 1e-9 of its scale."""
+    human = humans[name]
+    h0 = human.at(0.0)
+    q0, v0 = np.array(h0.q), np.array(h0.v)
+    runs = [
+        _closed_loop(exo, hyd, human.phase, human, q0, v0, None, controller, fast, HORIZON[controller])
+        for fast in (True, False)
+    ]
+    _assert_logs_close(runs[0], runs[1], f"{controller} {name}")
+    assert np.abs(runs[1].log["F_hm"]).max() > 1e-3, "the human should load the interface"
+
+
+def test_closed_loop_point_contact_phase_matches_reference(exo, hyd, rng):
+    """FARC+C2 in right heel strike (a flat foot and a point contact, QP allocation): same log."""
+    from exo_pin.interface import exo_interaction_state
+
+    q, v, targets = consistent_state(exo, P.RHS, rng)
+    v = np.zeros(9)
+    poses0 = exo_interaction_state(exo, q, v).poses
+    human = _SwayingHuman(poses0, [1e-3, 5e-4, 2e-3, 0.0, 0.0, 0.0, 5e-4, 5e-4, 2e-3])  # mm, mrad
+    runs = [
+        _closed_loop(exo, hyd, P.RHS, human, q, v, dict(targets), "FARC+C2", fast, HORIZON["FARC+C2"])
+        for fast in (True, False)
+    ]
+    _assert_logs_close(runs[0], runs[1], "FARC+C2 RHS")
+    assert np.abs(runs[1].log["F_hm"]).max() > 1e-3

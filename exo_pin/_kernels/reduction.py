@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from . import planar as _kpl
+
 
 @njit(cache=True)
 def invert_small(A):
@@ -160,3 +162,28 @@ def reduce_phase(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_limi
                     acc += H6[c, row, l] * S[l, j]
                 J_hm[3 * c + i, j] = acc
     return M_r, C_r, G_r, B_r, J_hm, S, Sdot, ok
+
+
+@njit(cache=True, nogil=True)
+def reduce_phase_planar(
+    JT, JI, FT, FP, KS, q, v, contact_ids, hm_ids, B, flat_rows, dep, ind, planar, cond_limit, J6, Jd6, H6
+):
+    """:func:`reduce_phase` with M, C, G and the Jacobians from the planar kernel
+    (exo_pin._kernels.planar) at (q, v): one compiled call for the whole reduced model.
+
+    contact_ids (n_contacts,), hm_ids (n_interaction,): frame ids; J6, Jd6, H6: work arrays
+    (filled, as :func:`reduce_phase` takes them). Returns what :func:`reduce_phase` returns.
+    """
+    nv = q.shape[0]
+    _kpl.forward(JT, JI, q, v, KS)
+    M = np.empty((nv, nv))
+    C = np.empty((nv, nv))
+    G = np.empty(nv)
+    nle = np.empty(nv)
+    _kpl.mass_matrix(JT, JI, KS, M)
+    _kpl.bias_terms(JT, JI, KS, nle, G, C, True)
+    for c in range(contact_ids.shape[0]):
+        _kpl.spatial_rows(JI, FT, FP, KS, contact_ids[c], J6[c], Jd6[c], True)
+    for c in range(hm_ids.shape[0]):
+        _kpl.spatial_rows(JI, FT, FP, KS, hm_ids[c], H6[c], H6[c], False)
+    return reduce_phase(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_limit)

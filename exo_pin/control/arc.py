@@ -39,6 +39,7 @@ support K2 = 320, K3 = 800, K4 = 800, K_o1 = 320.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -198,7 +199,11 @@ class AdaptiveRobustLowLevel:
             p.bulk_modulus, p.voltage_limit,
         )  # fmt: skip
         self._P_Ld_prev = P_Ld
-        self._signals = {"velocity_estimate": v_full, "P_L_desired": P_Ld}
+        self._signals = {
+            "velocity_estimate": v_full,
+            "P_L_desired": P_Ld,
+            "tau_virtual_norm": np.array(math.sqrt(float(tau_d.dot(tau_d)))),
+        }
         return u
 
     def _command_reference(self, m: Measurement, desired: DesiredMotion) -> np.ndarray:
@@ -206,7 +211,7 @@ class AdaptiveRobustLowLevel:
         p, g, dt, ind = self.params, self.g, self.dt, self.ind
         q = m.q
         qj = q[3:]
-        red = constrained.reduced_model(self.exo, self.phase, q, self._v_hat)
+        red = constrained.reduced_model_reference(self.exo, self.phase, q, self._v_hat)
         x_L, h = _length_and_arm(p, qj)
         V1, V2 = _volumes(p, x_L)
         A1, A2 = p.cap_area, p.rod_side_area

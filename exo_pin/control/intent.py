@@ -46,6 +46,7 @@ import pinocchio as pin
 from scipy.linalg.lapack import dgesv as _dgesv
 
 from .. import _validate, constrained
+from .._kernels import intent as _ki
 from ..exceptions import ClosureError
 from ..interface import InterfaceParameters, exo_interaction_state, wrap_angle
 from ..phases import Phase
@@ -105,6 +106,10 @@ class ForceIntentInference:
     Args:
         gains: :class:`FARCGains` (or a mapping phase name -> gains, ``"default"`` for the rest).
         interface: the controller's nominal interface (its stiffness gives K_f = 1/K).
+        fast: run each sample in one compiled call (``exo_pin._kernels.intent``, on the planar
+            kernel) when the model is planar and the phase's contacts are planar targets
+            (read when a phase is entered); False runs the reference path (numpy and
+            Pinocchio). Both agree to round-off (a test holds them to 1e-9).
     """
 
     name = "FARC"
@@ -113,7 +118,10 @@ class ForceIntentInference:
         self,
         gains: FARCGains | Mapping[str, FARCGains] | None = None,
         interface: InterfaceParameters | None = None,
+        *,
+        fast: bool = True,
     ):
+        self.fast = bool(fast)
         gains = gains or FARCGains()
         self._gain_table = gains if isinstance(gains, Mapping) else {"default": gains}
         self.interface = interface or InterfaceParameters()
@@ -164,10 +172,41 @@ class ForceIntentInference:
             dict(targets) if targets is not None else constrained.contact_targets(self.exo, phase, m.q)
         )
         self._idx = constrained._index(self.exo, phase)
+        self._spec = self._fast_spec() if self.fast else None
+
+    def _fast_spec(self):
+        """What the compiled update needs for this phase, or None when it does not apply."""
+        tree = self.exo.planar_tree
+        idx = self._idx
+        if tree is None or idx.m + self.rows.size != self.exo.model.nv or len(idx.hm_ids) != 3:
+            return None
+        cfr, crow, ctg = [], [], []
+        for c, fid, rows in zip(self.phase.contacts, idx.contact_ids, idx.row_index, strict=True):
+            T = self.targets[c.frame]
+            R, p = T.rotation, T.translation
+            if not (R[2, 2] == 1.0 and R[0, 2] == R[1, 2] == R[2, 0] == R[2, 1] == 0.0):
+                return None
+            for r in rows:
+                if r not in (0, 1, 5):
+                    return None
+                cfr.append(fid)
+                crow.append(int(r))
+                ctg.append((R[0, 0], R[0, 1]) if r == 5 else (p[r], 0.0))
+        return (
+            tree,
+            np.array(cfr, dtype=np.int64),
+            np.array(crow, dtype=np.int64),
+            np.array(ctg, dtype=float).reshape(-1, 2),
+            np.array(idx.hm_ids, dtype=np.int64),
+            np.ascontiguousarray(self.K1 * self.K_f[self.rows]),
+            np.ascontiguousarray(self.rows, dtype=np.int64),
+        )
 
     def desired(self, t: float, m: Measurement) -> DesiredMotion:
         if m.phase is not self.phase:
             self._enter_phase(m.phase, m)
+        if self._spec is not None:
+            return self._desired_fast(m)
         rows, dt = self.rows, self.dt
         F = m.F_hm[rows]
         self.x1[rows] += dt * F  # x1 = ∫ F_hm dt
@@ -181,6 +220,23 @@ class ForceIntentInference:
         d = self.filter.update(self.q_m)
         self._signals = {"x_m": self.x_m, "delta1n": self.delta.value, "force_integral": self.x1}
         return DesiredMotion(d.value, d.d1, d.d2, d.d3)
+
+    def _desired_fast(self, m: Measurement) -> DesiredMotion:
+        """desired() in one compiled call (exo_pin._kernels.intent.farc_update)."""
+        tree, cfr, crow, ctg, hm_ids, K1Kf, rows = self._spec
+        F = np.ascontiguousarray(m.F_hm, dtype=float)
+        filt, est = self.filter, self.delta
+        X = np.empty((filt.order, 9))
+        q = self.q_m.copy()
+        status = _ki.farc_update(
+            tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, F, rows, self.dt, self.x1, est.theta, est.gains,
+            est.lower, est.upper, K1Kf, self.x_m, q, hm_ids, cfr, crow, ctg, filt.G, filt._Z, X,
+        )  # fmt: skip
+        self.q_m = q
+        if status != _ki.OK:
+            raise ClosureError(f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q)
+        self._signals = {"x_m": self.x_m, "delta1n": est.theta, "force_integral": self.x1}
+        return DesiredMotion(X[0], X[1], X[2], X[3])
 
     def _invkine(self, x_m_c: np.ndarray, max_iterations: int = 8, tol: float = 1e-10) -> np.ndarray:
         """q (9,) with the locked contacts at their poses and the controlled components at x_m."""

@@ -1,0 +1,179 @@
+"""Kernel of FARC's per-sample update (:class:`exo_pin.control.intent.ForceIntentInference`).
+
+One compiled call does what ``ForceIntentInference.desired`` does in numpy and Pinocchio on
+the reference path (``fast=False``): the force integral, the projected adaptation of Delta1n
+and x_m (Eq. 36), the invkine Newton iterations (Eq. 37) on the planar kernel
+(exo_pin._kernels.planar), and the differentiator's first-order-hold step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import planar as _kpl
+
+OK, SINGULAR, NOT_SQUARE = 0, 1, 2
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, nogil=True)
+def _solve(A, b, x):
+    """x = A^-1 b by Gaussian elimination with partial pivoting (as LAPACK's dgesv: fails
+    only on an exactly zero pivot). A and b are overwritten. Returns False when singular."""
+    n = A.shape[0]
+    for col in range(n):
+        p = col
+        best = abs(A[col, col])
+        for r in range(col + 1, n):
+            if abs(A[r, col]) > best:
+                best = abs(A[r, col])
+                p = r
+        if best == 0.0 or best != best:
+            return False
+        if p != col:
+            for j in range(n):
+                A[col, j], A[p, j] = A[p, j], A[col, j]
+            b[col], b[p] = b[p], b[col]
+        piv = A[col, col]
+        for r in range(col + 1, n):
+            f = A[r, col] / piv
+            for j in range(col + 1, n):
+                A[r, j] -= f * A[col, j]
+            b[r] -= f * b[col]
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= A[i, j] * x[j]
+        x[i] = acc / A[i, i]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iterations, tol):
+    """FARC's invkine (Eq. 37): Newton on [locked contact rows; controlled components] =
+    [held poses; x_m] in all nv coordinates, q (nv,) updated in place.
+
+    rows (n,): controlled components into the stacked 9 (back, l_cuff, r_cuff x (x, y, theta));
+    hm_ids (3,): their frames; cfr, crow (m,): each locked row's frame and spatial row (0, 1, 5);
+    ctg (m, 2): its target: the coordinate for a translation row, (T00, T01) of the target
+    rotation for the angle row (the residual is ``atan2`` of ``R R_T^T``, Pinocchio's log3 about z).
+    Stops when max |r| <= tol, or one step after max |r| <= 1e-4 (quadratic convergence).
+    Returns OK, SINGULAR or NOT_SQUARE.
+    """
+    nv = q.shape[0]
+    m = cfr.shape[0]
+    n = rows.shape[0]
+    if m + n != nv:
+        return NOT_SQUARE
+    J = np.empty((nv, nv))
+    r = np.empty(nv)
+    dq = np.empty(nv)
+    Jp = np.empty((3, nv))
+    pose = np.empty(5)
+    zero = np.zeros(nv)
+    for _ in range(max_iterations):
+        _kpl.forward(JT, JI, q, zero, KS)
+        for k in range(m):
+            f = cfr[k]
+            row = crow[k]
+            _kpl.frame_pose(FT, FP, KS, f, pose)
+            _kpl.frame_jacobian(JI, FT, FP, KS, f, Jp)
+            if row == 5:
+                c = pose[3]
+                s = pose[4]
+                E00 = c * ctg[k, 0] - s * ctg[k, 1]
+                E10 = s * ctg[k, 0] + c * ctg[k, 1]
+                r[k] = math.atan2(E10, E00)
+                pr = 2
+            else:
+                r[k] = pose[row] - ctg[k, 0]
+                pr = row
+            for i in range(nv):
+                J[k, i] = Jp[pr, i]
+        for k in range(n):
+            comp = rows[k]
+            f = hm_ids[comp // 3]
+            pr = comp % 3
+            _kpl.frame_pose(FT, FP, KS, f, pose)
+            _kpl.frame_jacobian(JI, FT, FP, KS, f, Jp)
+            if pr == 2:
+                e = math.atan2(pose[4], pose[3]) - x_m_c[k]
+                e = _PI - (_PI - e) % _TWO_PI  # wrap to (-pi, pi], as numpy.remainder
+            else:
+                e = pose[pr] - x_m_c[k]
+            r[m + k] = e
+            for i in range(nv):
+                J[m + k, i] = Jp[pr, i]
+        res = 0.0
+        for i in range(nv):
+            a = abs(r[i])
+            if a > res or a != a:
+                res = a
+        if res <= tol:
+            return OK
+        for i in range(nv):
+            r[i] = -r[i]
+        if not _solve(J, r, dq):
+            return SINGULAR
+        for i in range(nv):
+            q[i] += dq[i]
+        if res <= 1e-4:
+            return OK
+    return OK
+
+
+@njit(cache=True, nogil=True)
+def farc_update(
+    JT, JI, FT, FP, KS, F, rows, dt, x1, theta, gains, lower, upper, K1Kf, x_m, q_m,
+    hm_ids, cfr, crow, ctg, Gf, Z, X,
+):  # fmt: skip
+    """One FARC sample (Eqs. 36-37) and the differentiator step, all in place.
+
+    F (9,): measured F_hm; x1 (9,) force integral; theta, gains, lower, upper (9,): the
+    projected estimate of Delta1n; K1Kf (n,): K1 K_f of the controlled rows; x_m (9,);
+    q_m (nv,): invkine's warm start, overwritten with the solution; Gf (order, order + 2),
+    Z (order + 2, nv): the differentiator (exo_pin.control.differentiator.StateVariableFilter);
+    X (order, nv) receives its new state (value and derivatives). Returns invkine's status.
+    """
+    n = rows.shape[0]
+    for k in range(n):
+        r = rows[k]
+        x1[r] += dt * F[r]  # x1 = int F_hm dt
+    # Delta1n' = Proj(Gamma1 K_f z1): the step is z1 on the controlled rows, 0 elsewhere
+    for k in range(n):
+        r = rows[k]
+        theta[r] += (gains[r] * x1[r]) * dt
+    for i in range(theta.shape[0]):
+        if theta[i] < lower[i]:
+            theta[i] = lower[i]
+        if theta[i] > upper[i]:
+            theta[i] = upper[i]
+    x_m_c = np.empty(n)
+    for k in range(n):
+        r = rows[k]
+        x_m_c[k] = theta[r] + K1Kf[k] * x1[r]  # Eq. 36 (x1d' = 0)
+        x_m[r] = x_m_c[k]
+    status = invkine(JT, JI, FT, FP, KS, q_m, x_m_c, rows, hm_ids, cfr, crow, ctg, 8, 1e-10)
+    if status != OK:
+        return status
+    order = Gf.shape[0]
+    nv = q_m.shape[0]
+    for i in range(nv):
+        Z[order + 1, i] = q_m[i]
+    for a in range(order):
+        for i in range(nv):
+            acc = 0.0
+            for b in range(order + 2):
+                acc += Gf[a, b] * Z[b, i]
+            X[a, i] = acc
+    for a in range(order):
+        for i in range(nv):
+            Z[a, i] = X[a, i]
+    for i in range(nv):
+        Z[order, i] = Z[order + 1, i]
+    return OK
