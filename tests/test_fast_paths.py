@@ -309,6 +309,8 @@ def _closed_loop(exo, hyd, phase, human, x0_q, x0_v, targets, controller_name, f
     if fast:  # the compiled paths did run
         assert plant._fast_cache.get("planar") is not None, "the plant's planar step did not run"
         assert ctrl.high._spec is not None, "FARC's compiled update did not run"
+        if controller_name.endswith("C2") and phase.name in ("LSP", "DSP"):
+            assert ctrl.low._tick is not None, "C2's fused tick did not run"
     return result
 
 

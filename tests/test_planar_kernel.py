@@ -57,7 +57,8 @@ def test_dynamics_match_pinocchio(exo, payload_exo, rng, which):
     for q, v in _states(rng):
         kp.forward(T.JT, T.JI, q, v, T.KS)
         kp.mass_matrix(T.JT, T.JI, T.KS, M)
-        kp.bias_terms(T.JT, T.JI, T.KS, nle, G, C, True)
+        kp.bias_terms(T.JT, T.JI, T.KS, nle, G)
+        kp.coriolis_matrix(T.JT, T.JI, T.KS, C)
         M_ref = pin.crba(model, data, q)
         M_ref = np.triu(M_ref) + np.triu(M_ref, 1).T
         _check("M", M, M_ref)

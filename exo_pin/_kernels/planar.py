@@ -10,10 +10,11 @@ in the plane), the whole of what the simulator and the controllers ask of Pinocc
 - frames: pose, planar Jacobian (rows vx, vy, wz of Pinocchio's LOCAL_WORLD_ALIGNED frame
   Jacobian), its time derivative, and the classical drift ``J' v`` (:func:`frame_pose`,
   :func:`frame_jacobian`, :func:`frame_jacobian_dot`, :func:`frame_drift`);
-- dynamics (:func:`mass_matrix`, :func:`bias_terms`): with ``J_c,b`` the (2, nv) Jacobian of
+- dynamics (:func:`mass_matrix`, :func:`bias_terms`, :func:`coriolis_matrix`): with ``J_c,b`` the (2, nv) Jacobian of
   body b's centre of mass and ``J_w`` its angular row (1 in revolute columns),
 
-      M = sum_b m_b J_c,b^T J_c,b + I_zz,b J_w,b^T J_w,b          (Eq. 2, M)
+      M = sum_b m_b J_c,b^T J_c,b + I_zz,b J_w,b^T J_w,b          (Eq. 2, M; computed
+                                                                   by composite bodies)
       G = -sum_b m_b J_c,b^T g                                    (Eq. 2, G)
       nle = sum_b m_b J_c,b^T (a_c,b - g)                         (RNEA at q'' = 0)
       C = sum_b m_b J_c,b^T J_c,b'                                (Christoffel-consistent)
@@ -230,59 +231,122 @@ def _com(JT, KS, i):
 
 
 @njit(cache=True, nogil=True)
-def mass_matrix(JT, JI, KS, M):
-    """Joint-space inertia M (nv, nv), both triangles (Eq. 2)."""
-    nv = M.shape[0]
-    for a in range(nv):
-        for b in range(nv):
-            M[a, b] = 0.0
-    nj = JT.shape[0]
-    cols = np.empty(nv, dtype=np.int64)
-    jx = np.empty(nv)
-    jy = np.empty(nv)
-    rev = np.empty(nv)
-    for i in range(1, nj):
-        m = JT[i, MASS]
-        Izz = JT[i, IZZ]
-        if m == 0.0 and Izz == 0.0:
-            continue
-        px, py = _com(JT, KS, i)
-        n = 0
-        j = i
-        while j > 0:
-            kind = JI[j, KIND]
-            if kind == REVOLUTE:
-                cols[n] = JI[j, IDX_V]
-                jx[n] = -(py - KS[j, C_PY])
-                jy[n] = px - KS[j, C_PX]
-                rev[n] = 1.0
-                n += 1
-            elif kind == PRISMATIC:
-                cols[n] = JI[j, IDX_V]
-                jx[n] = KS[j, C_EX]
-                jy[n] = KS[j, C_EY]
-                rev[n] = 0.0
-                n += 1
-            j = JI[j, PARENT]
-        for a in range(n):
-            for b in range(n):
-                M[cols[a], cols[b]] += m * (jx[a] * jx[b] + jy[a] * jy[b]) + Izz * (rev[a] * rev[b])
+def _motion(JI, KS, j, ox, oy):
+    """Motion subspace (vx, vy, w) of joint j about the point (ox, oy): the velocity of the
+    body point at o and the angular rate per unit joint rate."""
+    if JI[j, KIND] == REVOLUTE:
+        return KS[j, C_PY] - oy, -(KS[j, C_PX] - ox), 1.0
+    return KS[j, C_EX], KS[j, C_EY], 0.0
 
 
 @njit(cache=True, nogil=True)
-def bias_terms(JT, JI, KS, nle, G, C, with_coriolis):
-    """Nonlinear effects nle = C v + G (nv,), gravity G (nv,) and, when asked, the
-    Christoffel-consistent Coriolis matrix C (nv, nv) (Eq. 2). KS from :func:`forward` at (q, v)."""
+def mass_matrix(JT, JI, KS, M):
+    """Joint-space inertia M (nv, nv), both triangles (Eq. 2), by the composite-rigid-body
+    algorithm in the plane: with each subtree's composite inertia I_c about a point o (the
+    first joint's origin) in (vx, vy, w) coordinates, ``M[i, j] = S_i^T I_c,j S_j`` for i an
+    ancestor of j (or j itself)."""
+    nv = M.shape[0]
+    nj = JT.shape[0]
+    for a in range(nv):
+        for b in range(nv):
+            M[a, b] = 0.0
+    ox = KS[1, C_PX] if nj > 1 else 0.0
+    oy = KS[1, C_PY] if nj > 1 else 0.0
+    # composite (m, m cx, m cy, I_o) per joint, cx, cy relative to o
+    comp = np.zeros((nj, 4))
+    for i in range(nj - 1, 0, -1):
+        m = JT[i, MASS]
+        if m != 0.0 or JT[i, IZZ] != 0.0:
+            px, py = _com(JT, KS, i)
+            rx = px - ox
+            ry = py - oy
+            comp[i, 0] += m
+            comp[i, 1] += m * rx
+            comp[i, 2] += m * ry
+            comp[i, 3] += JT[i, IZZ] + m * (rx * rx + ry * ry)
+        lam = JI[i, PARENT]
+        if lam > 0:
+            for c in range(4):
+                comp[lam, c] += comp[i, c]
+    for j in range(1, nj):
+        if JI[j, KIND] == FIXED:
+            continue
+        sx, sy, sw = _motion(JI, KS, j, ox, oy)
+        m = comp[j, 0]
+        hx = comp[j, 1]
+        hy = comp[j, 2]
+        # F = I_c S with I_c = [[m, 0, -hy], [0, m, hx], [-hy, hx, I_o]]
+        fx = m * sx - hy * sw
+        fy = m * sy + hx * sw
+        fw = -hy * sx + hx * sy + comp[j, 3] * sw
+        cj = JI[j, IDX_V]
+        i = j
+        while i > 0:
+            if JI[i, KIND] != FIXED:
+                ax, ay, aw = _motion(JI, KS, i, ox, oy)
+                val = ax * fx + ay * fy + aw * fw
+                ci = JI[i, IDX_V]
+                M[ci, cj] = val
+                M[cj, ci] = val
+            i = JI[i, PARENT]
+
+
+@njit(cache=True, nogil=True)
+def bias_terms(JT, JI, KS, nle, G):
+    """Nonlinear effects nle = C v + G (RNEA at q'' = 0) and gravity G (nv,), in O(nj): each
+    body's force ``m (a_c - g)`` (resp. ``-m g``) at its centre of mass, summed over subtrees
+    as a force and a moment about the world origin, projected on each joint's axis."""
     nv = nle.shape[0]
+    nj = JT.shape[0]
+    gx = JT[0, 0]
+    gy = JT[0, 1]
+    acc = np.zeros((nj, 6))  # (Fx, Fy, Nz) of m (a_c - g) and of -m g per subtree
+    for i in range(nj - 1, 0, -1):
+        m = JT[i, MASS]
+        if m != 0.0:
+            px, py = _com(JT, KS, i)
+            w = KS[i, C_W]
+            w2 = w * w
+            fx = m * (KS[i, C_AX] - w2 * (px - KS[i, C_PX]) - gx)  # m (a_c - g)
+            fy = m * (KS[i, C_AY] - w2 * (py - KS[i, C_PY]) - gy)
+            acc[i, 0] += fx
+            acc[i, 1] += fy
+            acc[i, 2] += px * fy - py * fx
+            gfx = -m * gx
+            gfy = -m * gy
+            acc[i, 3] += gfx
+            acc[i, 4] += gfy
+            acc[i, 5] += px * gfy - py * gfx
+        lam = JI[i, PARENT]
+        if lam > 0:
+            for c in range(6):
+                acc[lam, c] += acc[i, c]
     for a in range(nv):
         nle[a] = 0.0
         G[a] = 0.0
-    if with_coriolis:
-        for a in range(nv):
-            for b in range(nv):
-                C[a, b] = 0.0
-    gx = JT[0, 0]
-    gy = JT[0, 1]
+    for j in range(1, nj):
+        kind = JI[j, KIND]
+        k = JI[j, IDX_V]
+        if kind == REVOLUTE:  # moment about the joint origin
+            x = KS[j, C_PX]
+            y = KS[j, C_PY]
+            nle[k] = acc[j, 2] - (x * acc[j, 1] - y * acc[j, 0])
+            G[k] = acc[j, 5] - (x * acc[j, 4] - y * acc[j, 3])
+        elif kind == PRISMATIC:
+            ex = KS[j, C_EX]
+            ey = KS[j, C_EY]
+            nle[k] = ex * acc[j, 0] + ey * acc[j, 1]
+            G[k] = ex * acc[j, 3] + ey * acc[j, 4]
+
+
+@njit(cache=True, nogil=True)
+def coriolis_matrix(JT, JI, KS, C):
+    """The Christoffel-consistent Coriolis matrix ``C = sum_b m_b J_c,b^T J_c,b'`` (nv, nv)
+    (``C v = nle - G``, ``M' = C + C^T``). KS from :func:`forward` at (q, v)."""
+    nv = C.shape[0]
+    for a in range(nv):
+        for b in range(nv):
+            C[a, b] = 0.0
     nj = JT.shape[0]
     cols = np.empty(nv, dtype=np.int64)
     jx = np.empty(nv)
@@ -295,12 +359,8 @@ def bias_terms(JT, JI, KS, nle, G, C, with_coriolis):
             continue
         px, py = _com(JT, KS, i)
         w = KS[i, C_W]
-        rx = px - KS[i, C_PX]
-        ry = py - KS[i, C_PY]
-        cvx = KS[i, C_VX] - w * ry  # centre-of-mass velocity
-        cvy = KS[i, C_VY] + w * rx
-        fx = m * (KS[i, C_AX] - w * w * rx - gx)  # m (a_c - g)
-        fy = m * (KS[i, C_AY] - w * w * ry - gy)
+        cvx = KS[i, C_VX] - w * (py - KS[i, C_PY])  # centre-of-mass velocity
+        cvy = KS[i, C_VY] + w * (px - KS[i, C_PX])
         n = 0
         j = i
         while j > 0:
@@ -323,11 +383,8 @@ def bias_terms(JT, JI, KS, nle, G, C, with_coriolis):
             j = JI[j, PARENT]
         for a in range(n):
             ca = cols[a]
-            nle[ca] += jx[a] * fx + jy[a] * fy
-            G[ca] -= m * (jx[a] * gx + jy[a] * gy)
-            if with_coriolis:
-                for b in range(n):
-                    C[ca, cols[b]] += m * (jx[a] * dx[b] + jy[a] * dy[b])
+            for b in range(n):
+                C[ca, cols[b]] += m * (jx[a] * dx[b] + jy[a] * dy[b])
 
 
 # ----------------------------------------------------------------------------- composites

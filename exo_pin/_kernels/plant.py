@@ -592,7 +592,7 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
     nle = np.empty(nv)
     G = np.empty(nv)
     _kpl.mass_matrix(JT, JI, KS, M)
-    _kpl.bias_terms(JT, JI, KS, nle, G, M, False)
+    _kpl.bias_terms(JT, JI, KS, nle, G)
     rhs = np.empty(nv)
     for i in range(nv):
         acc = 0.0

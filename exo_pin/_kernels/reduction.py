@@ -181,7 +181,8 @@ def reduce_phase_planar(
     G = np.empty(nv)
     nle = np.empty(nv)
     _kpl.mass_matrix(JT, JI, KS, M)
-    _kpl.bias_terms(JT, JI, KS, nle, G, C, True)
+    _kpl.bias_terms(JT, JI, KS, nle, G)
+    _kpl.coriolis_matrix(JT, JI, KS, C)
     for c in range(contact_ids.shape[0]):
         _kpl.spatial_rows(JI, FT, FP, KS, contact_ids[c], J6[c], Jd6[c], True)
     for c in range(hm_ids.shape[0]):

@@ -46,8 +46,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _validate, constrained
+from .._kernels import arc as _ka
 from .._kernels.arc import arc_after_allocation, arc_before_allocation
-from ..hydraulics import _length_and_arm, _volumes
+from ..hydraulics import _length_and_arm, _packed_parameters, _volumes
 from ..phases import Phase
 from .adaptation import ProjectedEstimate
 from .controller import ControllerContext, DesiredMotion, Measurement
@@ -163,14 +164,53 @@ class AdaptiveRobustLowLevel:
         )
         self._P_Ld_prev = None
         self._allocator = _make_allocator(self.exo, phase, self.params, g.allocation)
+        self._tick = _fused_tick_spec(self.exo, phase, self.params, g, self.dt) if self.fast else None
 
     # ------------------------------------------------------------------ per sample
     def command(self, t: float, m: Measurement, desired: DesiredMotion) -> np.ndarray:
         if m.phase is not self.phase:
             self._enter_phase(m.phase, m)
+        if self._tick is not None:
+            return self._command_fused(m, desired)
         if self.fast:
             return self._command_fast(m, desired)
         return self._command_reference(m, desired)
+
+    def _command_fused(self, m: Measurement, desired: DesiredMotion) -> np.ndarray:
+        """The whole sample in one compiled call (exo_pin._kernels.arc.c2_tick); the same
+        arithmetic as :meth:`_command_fast` and :meth:`_command_reference`."""
+        tree, pi, pf, B_a, hp, J6, Jd6, H6 = self._tick
+        k = self.ind.size
+        out = np.empty(22 + k)
+        d3, d4 = self.delta3, self.delta4
+        use_true = m.v is not None
+        have_prev = self._P_Ld_prev is not None
+        status = _ka.c2_tick(
+            tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, pi, pf, B_a, hp, J6, Jd6, H6, m.q, self._v_hat,
+            m.P1, m.P2, m.F_hm, desired.q, desired.v, desired.a, self.y, self.w,
+            m.v if use_true else self._v_hat, use_true, d3.theta, d3.gains, d3.lower, d3.upper,
+            d4.theta, d4.gains, d4.lower, d4.upper, self._P_Ld_prev if have_prev else out[:6], have_prev, out,
+        )  # fmt: skip
+        if status != _ka.TICK_OK:
+            self._raise_tick_error(m, out[21 : 21 + k], status)
+        P_Ld = out[15:21]
+        self._v_hat = out[6:15]
+        self._P_Ld_prev = P_Ld
+        self._signals = {
+            "velocity_estimate": self._v_hat,
+            "P_L_desired": P_Ld,
+            "tau_virtual_norm": out[21 + k],
+        }
+        return out[0:6]
+
+    def _raise_tick_error(self, m: Measurement, tau_d: np.ndarray, status: int) -> None:
+        """Raise what the reference path raises where the fused tick stopped."""
+        red = constrained.reduced_model(
+            self.exo, self.phase, m.q, self._v_hat
+        )  # raises when J_dep is singular
+        _, h = _length_and_arm(self.params, m.q[3:])
+        self._allocator(red, h, tau_d, m.q)  # raises the allocation's SingularConstraintError
+        raise AssertionError(f"C2 fused tick: status {status} without a matching error")
 
     def _command_fast(self, m: Measurement, desired: DesiredMotion) -> np.ndarray:
         """Compiled kernels around the allocation; same arithmetic as _command_reference."""
@@ -261,6 +301,56 @@ class AdaptiveRobustLowLevel:
 
     def signals(self) -> Mapping[str, np.ndarray]:
         return self._signals
+
+
+def _fused_tick_spec(exo, phase: Phase, params, g: ARCGains, dt: float):
+    """What :func:`exo_pin._kernels.arc.c2_tick` needs for this phase, or None where it does
+    not apply (a non-planar model, a QP allocation)."""
+    from . import allocation
+
+    tree = exo.planar_tree
+    if tree is None:
+        return None
+    k = len(phase.independent)
+    contacts = {c.frame for c in phase.contacts}
+    double_flat = {"l_sole", "r_sole"} <= contacts
+    mode = g.allocation
+    if mode == "auto":
+        mode = "square" if k == 6 else ("ratio" if double_flat else "qp")
+    if mode == "square" and k == 6:
+        code, geo = _ka.MODE_SQUARE, [0] * 5
+    elif mode == "ratio" and double_flat and k == 3:
+        code = _ka.MODE_RATIO
+        names = ("back", exo.sole_frames["left"], exo.sole_frames["right"])
+        geo = [exo.frame_id(n) for n in (*names, allocation.LEFT_ANKLE_FRAME, allocation.RIGHT_ANKLE_FRAME)]
+    else:
+        return None
+    idx = constrained._index(exo, phase)
+    if len(idx.hm_ids) != 3:
+        return None
+    pi = np.array(
+        [code, len(idx.contact_ids), len(idx.hm_ids), idx.m, k, *geo, *idx.contact_ids, *idx.hm_ids,
+         *idx.flat_rows, *idx.dep, *idx.ind],
+        dtype=np.int64,
+    )  # fmt: skip
+    pf = np.zeros(9)
+    pf[[_ka.F_K2, _ka.F_K3, _ka.F_K4]] = g.K2, g.K3, g.K4
+    pf[[_ka.F_L1, _ka.F_L2]] = 2.0 * g.observer_bandwidth, g.observer_bandwidth**2
+    pf[_ka.F_DT] = dt
+    pf[_ka.F_COND_DEP] = 1.0 / constrained.SINGULAR_TOLERANCE**2
+    pf[_ka.F_COND_ALLOC] = allocation.SINGULAR_CONDITION
+    pf[_ka.F_EVEN] = allocation._EVEN_SPLIT_DISTANCE
+    nv = exo.model.nv
+    return (
+        tree,
+        pi,
+        pf,
+        np.ascontiguousarray(exo.B_a),
+        _packed_parameters(params),
+        np.zeros((len(idx.contact_ids), 6, nv)),
+        np.zeros((len(idx.contact_ids), 6, nv)),
+        np.zeros((len(idx.hm_ids), 6, nv)),
+    )
 
 
 def _make_allocator(exo, phase: Phase, params, mode: str):
