@@ -46,6 +46,7 @@ from . import constrained
 from ._kernels import plant as _kp
 from .control.controller import Controller, ControllerContext, Measurement
 from .exceptions import ExoPinError, ParameterError
+from .human import HumanMotion
 from .hydraulics import (
     HydraulicParameters,
     _packed_parameters,
@@ -515,6 +516,82 @@ class Plant:
             self._planar_outputs(x, K[0], aux0, Hh[0].copy(), outputs)
         return True
 
+    def _sim_step(self, t: float, t_next: float, x: np.ndarray, u: np.ndarray, dt: float, outputs):
+        """simulate's plant step in one compiled call (exo_pin._kernels.plant.planar_sim_step).
+
+        Returns (x_next, F_next, finite, P_min, P_max, position residual, velocity residual),
+        F_next the interface wrench at (t_next, x_next) (None when it must be recomputed), or
+        None when the set-up is not on the planar fast path (simulate then takes the plain
+        sequence rk4_step, checks, constraint_residual, interaction, with the same results).
+        """
+        if not self.fast:
+            return None
+        fx = self._fast_setup(x, u)
+        if fx is None:
+            return None
+        pl = self._fast_cache["planar"]
+        if pl is None:
+            return None
+        x, u = fx
+        tree, fr, Hh, aux0, F27, _ = pl
+        c = self._fast_cache
+        info = c.get("info")
+        if info is None:
+            info = c["info"] = np.empty(6)
+            c["Hh8"] = np.zeros((8, 9))
+            c["no_grid"] = np.zeros((1, 9))
+            c["no_grid"].flags.writeable = False  # typed as HumanMotion's read-only grids
+        Hh = c["Hh8"]
+        _, _, _, _, c0, c1, _, W, si, _, _, _, d44, _ = c["ev"]
+        if c0 >= 0:
+            targets = self.contact_targets
+            if targets is None:
+                return None
+            contacts = self.phase.contacts
+            try:  # the targets as given now (SE3 objects are mutable: no caching)
+                T0 = targets[contacts[0].frame].homogeneous
+                T1 = targets[contacts[1].frame].homogeneous if c1 >= 0 else d44
+            except (KeyError, AttributeError, TypeError):
+                return None
+        else:
+            T0 = T1 = d44
+        human = self.human
+        grid = type(human) is HumanMotion
+        if grid:
+            HP, HV, inv_spacing = human.poses, human.velocities, human._inv_spacing
+        else:
+            HP = HV = c["no_grid"]
+            inv_spacing = 1.0
+            if human is not None:
+                half, end = t + 0.5 * dt, t + dt
+                if not (
+                    self._human_rows(Hh, 0, t)
+                    and self._human_rows(Hh, 1, half)
+                    and self._human_rows(Hh, 2, end)
+                ):
+                    return None
+                if t_next != end and not self._human_rows(Hh, 3, t_next):
+                    return None
+        K, xs, _ = c["rk4"]
+        out = np.empty(x.shape[0])
+        status, _ = _kp.planar_sim_step(
+            x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, tree.JT, tree.JI, tree.FT, tree.FP,
+            tree.KS, fr, W, si, K, xs, out, aux0, info, F27,
+        )  # fmt: skip
+        if status == _kp.HUMAN_OUT_OF_RANGE:
+            return None  # the plain path raises HumanMotion's error
+        if status != 0:
+            return self._rk4_reference(t, x, u, dt, outputs), None, None, None, None, None, None
+        if outputs is not None:
+            self._planar_outputs(x, K[0], aux0, Hh[0].copy(), outputs)
+        finite, P_min, P_max, pos_res, vel_res, res_ok = info.tolist()
+        F_next = self._zero_F
+        if human is not None:
+            F_next = F27[0:9].copy() if res_ok < 2.0 else None  # None: the plain path raises
+        if res_ok % 2.0 != 1.0:
+            pos_res = vel_res = None
+        return out, F_next, finite == 1.0, P_min, P_max, pos_res, vel_res
+
     def _planar_eval(self, t, x, u, Kd, pl, outputs) -> bool:
         """One right-hand-side evaluation at (t, x) into Kd[0] on the planar kernel."""
         tree, fr, Hh, _, _, _ = pl
@@ -929,16 +1006,21 @@ def simulate(
     phase_names = tuple(ph.name for ph in ALL_PHASES)
     phase_index = {name: k for k, name in enumerate(phase_names)}
 
+    sq_, sP1, sP2, sv_ = L.q, L.P1, L.P2, L.v
+    no_switches = (False, False, False, False)
+
     def measure(t: float, x: np.ndarray, F_hm: np.ndarray) -> Measurement:
+        xc = x.copy()  # one copy; the measurement's arrays are views of it
+        phase = plant.phase
         return Measurement(
             t,
-            x[L.q].copy(),
-            x[L.P1].copy(),
-            x[L.P2].copy(),
+            xc[sq_],
+            xc[sP1],
+            xc[sP2],
             np.array(F_hm, dtype=float),
-            plant.phase.foot_switches or (False, False, False, False),
-            plant.phase,
-            x[L.v].copy() if options.true_velocity else None,
+            phase.foot_switches or no_switches,
+            phase,
+            xc[sv_] if options.true_velocity else None,
         )
 
     F0, _ = plant.interaction(0.0, x[L.q], x[L.v])
@@ -1030,13 +1112,22 @@ def simulate(
     residual = 0.0
     t = 0.0
     sample = 0
+    sq, sv = L.q, L.v
+    F_next = None  # the interface wrench at (t, x) when the fused step computed it
+    cls = type(plant)  # the fused step stands for these three; a subclass overriding one opts out
+    fusable = (
+        getattr(cls, "rk4_step", None) is Plant.rk4_step
+        and getattr(cls, "constraint_residual", None) is Plant.constraint_residual
+        and getattr(cls, "interaction", None) is Plant.interaction
+    )
+    max_res, proj_tol = options.max_constraint_residual, options.projection_tolerance
     try:
         for step in range(n_steps):
             t = step * dt
             if step % n_ctrl == 0:
-                F_now, _ = plant.interaction(t, x[L.q], x[L.v])
+                F_now = F_next if F_next is not None else plant.interaction(t, x[sq], x[sv])[0]
                 u = np.array(controller.step(t, measure(t, x, F_now)), dtype=float)
-                if u.shape != (6,) or not np.isfinite(u).all():
+                if u.shape != (6,) or not math.isfinite(u.sum()):
                     raise NonFiniteStateError(
                         f"controller returned a non-finite or mis-shaped command {u} at t={t:.4f} s", t
                     )
@@ -1044,15 +1135,28 @@ def simulate(
                 sample += 1
             else:
                 want = False
-            x_next = plant.rk4_step(t, x, u, dt, outputs if want else None)
+            fused = (
+                plant._sim_step(t, (step + 1) * dt, x, u, dt, outputs if want else None) if fusable else None
+            )
+            if fused is None:
+                x_next = plant.rk4_step(t, x, u, dt, outputs if want else None)
+                finite = P_min = pos_res = None
+                F_next = None
+            else:
+                x_next, F_next, finite, P_min, P_max, pos_res, vel_res = fused
             if want:  # the sample at t: state, command and outputs at the start of the step
                 record(t, x, u, residual)
             x = x_next
             # -- invariants
-            if not np.isfinite(x).all():
+            if finite is None:
+                finite = bool(np.isfinite(x).all())
+            if not finite:
                 raise NonFiniteStateError(f"state became non-finite at t={t + dt:.4f} s (divergence)", t + dt)
-            P1, P2 = x[L.P1], x[L.P2]
-            if P1.min() < 0.0 or P2.min() < 0.0 or P1.max() > p_hi or P2.max() > p_hi:
+            if P_min is None:
+                P1, P2 = x[L.P1], x[L.P2]
+                P_min, P_max = min(P1.min(), P2.min()), max(P1.max(), P2.max())
+            if P_min < 0.0 or P_max > p_hi:
+                P1, P2 = x[L.P1], x[L.P2]
                 bad = [
                     f"{name}[{j}]={val[j]:.3e} Pa"
                     for name, val in (("P1", P1), ("P2", P2))
@@ -1063,20 +1167,23 @@ def simulate(
                     f"chamber pressure out of [0, {p_hi:.3e}] Pa at t={t + dt:.4f} s: {', '.join(bad)}",
                     t + dt,
                 )
-            pos_res, vel_res = plant.constraint_residual(x)
+            if pos_res is None:
+                pos_res, vel_res = plant.constraint_residual(x)
             residual = pos_res
-            if pos_res > options.max_constraint_residual:
+            if pos_res > max_res:
                 raise ConstraintDriftError(
-                    f"constraint residual {pos_res:.3e} m/rad > {options.max_constraint_residual:.1e} "
+                    f"constraint residual {pos_res:.3e} m/rad > {max_res:.1e} "
                     f"at t={t + dt:.4f} s (phase {plant.phase.name})",
                     t + dt,
                 )
-            if pos_res > options.projection_tolerance or vel_res > options.projection_tolerance:
+            if pos_res > proj_tol or vel_res > proj_tol:
                 x = plant.project(x)
+                F_next = None
             if supervisor is not None:
                 new_phase = supervisor.phase(t + dt, plant, x)
                 if new_phase is not plant.phase:
                     x, _ = plant.switch_phase(new_phase, x)
+                    F_next = None
             if bar is not None:
                 bar.update(1)
     except SimulationError as err:

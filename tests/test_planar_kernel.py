@@ -54,10 +54,11 @@ def test_dynamics_match_pinocchio(exo, payload_exo, rng, which):
     assert T is not None, "the exoskeleton must be recognised as planar"
     M, C = np.empty((9, 9)), np.empty((9, 9))
     nle, G = np.empty(9), np.empty(9)
+    work = np.empty((model.njoints, 6))
     for q, v in _states(rng):
         kp.forward(T.JT, T.JI, q, v, T.KS)
-        kp.mass_matrix(T.JT, T.JI, T.KS, M)
-        kp.bias_terms(T.JT, T.JI, T.KS, nle, G)
+        kp.mass_matrix(T.JT, T.JI, T.KS, M, work)
+        kp.bias_terms(T.JT, T.JI, T.KS, nle, G, work)
         kp.coriolis_matrix(T.JT, T.JI, T.KS, C)
         M_ref = pin.crba(model, data, q)
         M_ref = np.triu(M_ref) + np.triu(M_ref, 1).T
@@ -72,9 +73,9 @@ def test_dynamics_match_pinocchio(exo, payload_exo, rng, which):
         eps = 1e-6
         Mp, Mm = np.empty((9, 9)), np.empty((9, 9))
         kp.forward(T.JT, T.JI, q + eps * v, v, T.KS)
-        kp.mass_matrix(T.JT, T.JI, T.KS, Mp)
+        kp.mass_matrix(T.JT, T.JI, T.KS, Mp, work)
         kp.forward(T.JT, T.JI, q - eps * v, v, T.KS)
-        kp.mass_matrix(T.JT, T.JI, T.KS, Mm)
+        kp.mass_matrix(T.JT, T.JI, T.KS, Mm, work)
         Mdot = (Mp - Mm) / (2 * eps)
         err = float(np.abs(Mdot - C - C.T).max())
         assert err <= 1e-7 * max(1.0, float(np.abs(Mdot).max())), f"M' != C + C^T: error {err:.2e}"

@@ -240,11 +240,11 @@ def _motion(JI, KS, j, ox, oy):
 
 
 @njit(cache=True, nogil=True)
-def mass_matrix(JT, JI, KS, M):
+def mass_matrix(JT, JI, KS, M, work):
     """Joint-space inertia M (nv, nv), both triangles (Eq. 2), by the composite-rigid-body
     algorithm in the plane: with each subtree's composite inertia I_c about a point o (the
     first joint's origin) in (vx, vy, w) coordinates, ``M[i, j] = S_i^T I_c,j S_j`` for i an
-    ancestor of j (or j itself)."""
+    ancestor of j (or j itself). work: scratch, shape (nj, 6)."""
     nv = M.shape[0]
     nj = JT.shape[0]
     for a in range(nv):
@@ -253,7 +253,10 @@ def mass_matrix(JT, JI, KS, M):
     ox = KS[1, C_PX] if nj > 1 else 0.0
     oy = KS[1, C_PY] if nj > 1 else 0.0
     # composite (m, m cx, m cy, I_o) per joint, cx, cy relative to o
-    comp = np.zeros((nj, 4))
+    comp = work
+    for i in range(nj):
+        for c in range(4):
+            comp[i, c] = 0.0
     for i in range(nj - 1, 0, -1):
         m = JT[i, MASS]
         if m != 0.0 or JT[i, IZZ] != 0.0:
@@ -292,15 +295,19 @@ def mass_matrix(JT, JI, KS, M):
 
 
 @njit(cache=True, nogil=True)
-def bias_terms(JT, JI, KS, nle, G):
+def bias_terms(JT, JI, KS, nle, G, work):
     """Nonlinear effects nle = C v + G (RNEA at q'' = 0) and gravity G (nv,), in O(nj): each
     body's force ``m (a_c - g)`` (resp. ``-m g``) at its centre of mass, summed over subtrees
-    as a force and a moment about the world origin, projected on each joint's axis."""
+    as a force and a moment about the world origin, projected on each joint's axis.
+    work: scratch, shape (nj, 6)."""
     nv = nle.shape[0]
     nj = JT.shape[0]
     gx = JT[0, 0]
     gy = JT[0, 1]
-    acc = np.zeros((nj, 6))  # (Fx, Fy, Nz) of m (a_c - g) and of -m g per subtree
+    acc = work  # (Fx, Fy, Nz) of m (a_c - g) and of -m g per subtree
+    for i in range(nj):
+        for c in range(6):
+            acc[i, c] = 0.0
     for i in range(nj - 1, 0, -1):
         m = JT[i, MASS]
         if m != 0.0:

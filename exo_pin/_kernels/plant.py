@@ -49,12 +49,17 @@ AUX_TAU, AUX_F, AUX_POSE, AUX_LAM = 0, 6, 15, 27
 AUX_SIZE = AUX_LAM + 12
 
 
+def scratch_size(nv: int) -> int:
+    """Length of the scratch block after W's aux part (planar_stage's work arrays)."""
+    return 8 * nv * nv + 64 * nv + 512
+
+
 def pack(hp, B, gains, valve_dynamics, human, damped, crow, cidx, support):
     """(W, si, aux) for :func:`plant_stage`; aux is the view of W that receives the outputs."""
     nv = B.shape[0]
     w_gains = W_B + nv * 6
     w_aux = w_gains + 18
-    W = np.zeros(w_aux + AUX_SIZE)
+    W = np.zeros(w_aux + AUX_SIZE + scratch_size(nv))
     W[W_HYD:W_B] = np.asarray(hp, dtype=float).ravel()
     W[W_B:w_gains] = np.asarray(B, dtype=float).ravel()
     W[w_gains:w_aux] = np.asarray(gains, dtype=float).ravel()
@@ -236,16 +241,36 @@ def interaction_state(Hb, Hl, Hr, wb, wl, wr, poses, velocities):
 # ----------------------------------------------------------------------------- KKT
 @njit(cache=True)
 def kkt_solve(M, rhs, Jc, gamma, qdd, lam):
+    """:func:`kkt_solve_ws` with its scratch allocated here."""
+    n = M.shape[0]
+    m = Jc.shape[0]
+    return kkt_solve_ws(
+        M,
+        rhs,
+        Jc,
+        gamma,
+        qdd,
+        lam,
+        np.empty((n, n)),
+        np.empty((n, m + 1)),
+        np.empty(n),
+        np.empty((m, m)),
+        np.empty(m),
+    )
+
+
+@njit(cache=True, nogil=True)
+def kkt_solve_ws(M, rhs, Jc, gamma, qdd, lam, L, X, y, A, b):
     """``[M -J^T; J 0][qdd; lam] = [rhs; -gamma]`` by the range-space method.
 
     With ``M = L L^T``: ``V = L^-1 J^T``, ``w = L^-1 rhs``, the Delassus matrix
     ``A = J M^-1 J^T = V^T V``, ``A lam = -gamma - V^T w``, ``qdd = L^-T (w + V lam)``.
     M (n, n) SPD, rhs (n,), Jc (m, n), gamma (m,). Writes qdd (n,) and lam (m,).
     Returns OK, NOT_PD (M not positive definite) or SINGULAR (A exactly singular).
+    Scratch: L (n, n), X (n, m + 1), y (n,), A (m, m), b (m,).
     """
     n = M.shape[0]
     m = Jc.shape[0]
-    L = np.empty((n, n))
     for j in range(n):  # Cholesky, lower
         d = M[j, j]
         for k in range(j):
@@ -260,7 +285,6 @@ def kkt_solve(M, rhs, Jc, gamma, qdd, lam):
                 t -= L[i, k] * L[j, k]
             L[i, j] = t / d
     # forward substitution of [rhs, J^T] at once: column 0 is w, columns 1.. are V
-    X = np.empty((n, m + 1))
     for i in range(n):
         X[i, 0] = rhs[i]
         for r in range(m):
@@ -273,12 +297,9 @@ def kkt_solve(M, rhs, Jc, gamma, qdd, lam):
                 X[i, c] -= f * X[k, c]
         for c in range(m + 1):
             X[i, c] *= inv
-    y = np.empty(n)
     for i in range(n):
         y[i] = X[i, 0]
     if m > 0:
-        A = np.empty((m, m))
-        b = np.empty(m)
         for r in range(m):
             for c in range(r, m):
                 acc = 0.0
@@ -533,11 +554,10 @@ def planar_supported(si):
 
 
 @njit(cache=True, nogil=True)
-def _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev):
+def _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev, pose):
     """x_e (9,), x_e' = J_hm v (9,) and the planar Jacobians Jh (3, 3, nv) of back, l_cuff,
-    r_cuff from the kinematic state KS."""
+    r_cuff from the kinematic state KS (pose: scratch (5,))."""
     nv = v.shape[0]
-    pose = np.empty(5)
     for k in range(3):
         f = fr[2 + k]
         _kpl.frame_pose(FT, FP, KS, f, pose)
@@ -588,21 +608,51 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
         valve_rhs(hp, xs[s + 12 : s + 18], xs[s + 18 : s + 24], u, dx[s + 12 : s + 18], dx[s + 18 : s + 24])
     for j in range(6):
         finite += tau[j] * 0.0
-    M = np.empty((nv, nv))
-    nle = np.empty(nv)
-    G = np.empty(nv)
-    _kpl.mass_matrix(JT, JI, KS, M)
-    _kpl.bias_terms(JT, JI, KS, nle, G)
-    rhs = np.empty(nv)
+    # work arrays: views of W's scratch block (no allocation per stage)
+    nj = JT.shape[0]
+    o = w_aux + AUX_SIZE
+    M = W[o : o + nv * nv].reshape((nv, nv))
+    o += nv * nv
+    nle = W[o : o + nv]
+    o += nv
+    G = W[o : o + nv]
+    o += nv
+    rhs = W[o : o + nv]
+    o += nv
+    ev = W[o : o + 9]
+    o += 9
+    Jh = W[o : o + 9 * nv].reshape((3, 3, nv))
+    o += 9 * nv
+    Jc = W[o : o + m * nv].reshape((m, nv))
+    o += m * nv
+    gamma = W[o : o + m]
+    o += m
+    Jf = W[o : o + 6 * nv].reshape((2, 3, nv))
+    o += 6 * nv
+    af = W[o : o + 6].reshape((2, 3))
+    o += 6
+    pose = W[o : o + 5]
+    o += 5
+    work = W[o : o + 6 * nj].reshape((nj, 6))
+    o += 6 * nj
+    L = W[o : o + nv * nv].reshape((nv, nv))
+    o += nv * nv
+    X = W[o : o + nv * (m + 1)].reshape((nv, m + 1))
+    o += nv * (m + 1)
+    y = W[o : o + nv]
+    o += nv
+    A = W[o : o + m * m].reshape((m, m))
+    o += m * m
+    b = W[o : o + m]
+    _kpl.mass_matrix(JT, JI, KS, M, work)
+    _kpl.bias_terms(JT, JI, KS, nle, G, work)
     for i in range(nv):
         acc = 0.0
         for j in range(6):
             acc += B[i, j] * tau[j]
         rhs[i] = acc - nle[i]
     if si[I_HUMAN] != 0:
-        ev = np.empty(9)
-        Jh = np.empty((3, 3, nv))
-        _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev)
+        _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev, pose)
         spring_wrench(h_pose, h_vel, ep, ev, gains, si[I_DAMPED] != 0, F)
         for i in range(9):
             finite += F[i] * 0.0 + h_vel[i] * 0.0
@@ -616,10 +666,6 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
             F[i] = 0.0
     if finite != 0.0:  # NaN: something above was not finite
         return NON_FINITE
-    Jc = np.empty((m, nv))
-    gamma = np.empty(m)
-    Jf = np.empty((2, 3, nv))
-    af = np.empty((2, 3))
     for c in range(2):
         f = fr[c]
         if f >= 0:
@@ -631,7 +677,7 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
         for i in range(nv):
             Jc[r, i] = Jf[c, pr, i]
         gamma[r] = af[c, pr]
-    status = kkt_solve(M, rhs, Jc, gamma, dx[nv : 2 * nv], lam)
+    status = kkt_solve_ws(M, rhs, Jc, gamma, dx[nv : 2 * nv], lam, L, X, y, A, b)
     if status != OK:
         return status
     for i in range(nv):
@@ -669,7 +715,7 @@ def planar_interaction(q, v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
     nv = q.shape[0]
     _kpl.forward(JT, JI, q, v, KS)
     Jh = np.empty((3, 3, nv))
-    _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, out[9:18], out[18:27])
+    _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, out[9:18], out[18:27], np.empty(5))
     w_gains = W_B + nv * 6
     gains = W[w_gains : w_gains + 18].reshape((2, 9))
     spring_wrench(h_pose, h_vel, out[9:18], out[18:27], gains, si[I_DAMPED] != 0, out[0:9])
@@ -715,3 +761,102 @@ def planar_constraint_residual(q, v, T0, T1, JT, JI, FT, FP, KS, fr, si, out):
     out[0] = pos
     out[1] = vel
     return True
+
+
+#: exo_pin.human's on-grid tolerance (|t / spacing - round(t / spacing)| [-]).
+HUMAN_ON_GRID = 1e-6
+HUMAN_OUT_OF_RANGE = 4  # status: a time outside the human's grid
+
+
+@njit(cache=True, nogil=True)
+def human_sample(HP, HV, inv_spacing, t, pose, vel):
+    """exo_pin.human.HumanMotion.at(t) on its grid (HP, HV: poses and velocities (n, 9)), into
+    pose, vel (9,): the stored row on the grid, else the same linear interpolation. Returns
+    False for t outside the grid (HumanMotion.at raises there)."""
+    n = HP.shape[0]
+    x = t * inv_spacing
+    i = int(x + 0.5) if x >= 0.0 else -1
+    if 0 <= i < n and abs(x - i) <= HUMAN_ON_GRID:
+        for k in range(9):
+            pose[k] = HP[i, k]
+            vel[k] = HV[i, k]
+        return True
+    if not (math.isfinite(x) and -HUMAN_ON_GRID <= x <= n - 1 + HUMAN_ON_GRID):
+        return False
+    i = min(max(int(x), 0), n - 2)
+    w = min(max(x - i, 0.0), 1.0)
+    u = 1.0 - w
+    for k in range(9):
+        pose[k] = u * HP[i, k] + w * HP[i + 1, k]
+        vel[k] = u * HV[i, k] + w * HV[i + 1, k]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def planar_sim_step(
+    x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, JT, JI, FT, FP, KS, fr, W, si, K, xs, out,
+    aux0, info, F27,
+):  # fmt: skip
+    """What the simulator does per plant step, in one call: :func:`planar_rk4` into ``out``,
+    then at the new state the invariants and the next measurement's interface wrench.
+
+    The human's samples at t, t + dt/2, t + dt (rows 0..5 of Hh (8, 9)) and at t_next (rows
+    6, 7) are sampled here from the grid HP, HV (:func:`human_sample`) when ``grid``, else
+    given in Hh (rows 6, 7 only used when t_next != t + dt).
+    info (6,) receives: finite (1.0 when every entry of out is finite, else 0.0), the smallest
+    and largest chamber pressure [Pa], the position and velocity constraint residuals
+    (:func:`planar_constraint_residual` against T0, T1), and 1.0 when that residual was
+    computable (targets rotating about z). F27 (27,) receives :func:`planar_interaction` at
+    (t_next, out) (without a human: 0).
+    Returns (status, stage) as :func:`planar_rk4`, or (HUMAN_OUT_OF_RANGE, -1).
+    """
+    end = t + dt
+    hrow = 4 if t_next == end else 6
+    if grid and si[I_HUMAN] != 0:
+        half = t + 0.5 * dt
+        ok = human_sample(HP, HV, inv_spacing, t, Hh[0], Hh[1])
+        ok = ok and human_sample(HP, HV, inv_spacing, half, Hh[2], Hh[3])
+        ok = ok and human_sample(HP, HV, inv_spacing, end, Hh[4], Hh[5])
+        if hrow == 6:
+            ok = ok and human_sample(HP, HV, inv_spacing, t_next, Hh[6], Hh[7])
+        if not ok:
+            return HUMAN_OUT_OF_RANGE, -1
+    status, stage = planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0)
+    if status != OK:
+        return status, stage
+    n = out.shape[0]
+    nv = n // 2 - (6 if si[I_VALVE] != 0 else 0) - 6
+    fin = 0.0
+    for i in range(n):
+        fin += out[i] * 0.0
+    info[0] = 1.0 if fin == 0.0 else 0.0
+    lo = math.inf
+    hi = -math.inf
+    for i in range(2 * nv, 2 * nv + 12):
+        p = out[i]
+        if p < lo:
+            lo = p
+        if p > hi:
+            hi = p
+    info[1] = lo
+    info[2] = hi
+    q = out[0:nv]
+    v = out[nv : 2 * nv]
+    if si[I_M] == 0:
+        info[3] = 0.0
+        info[4] = 0.0
+        info[5] = 1.0
+    else:
+        ok = planar_constraint_residual(q, v, T0, T1, JT, JI, FT, FP, KS, fr, si, info[3:5])
+        info[5] = 1.0 if ok else 0.0
+    if si[I_HUMAN] != 0:
+        planar_interaction(q, v, Hh[hrow], Hh[hrow + 1], JT, JI, FT, FP, KS, fr, W, si, F27)
+        finite = 0.0
+        for i in range(9):
+            finite += Hh[hrow + 1, i] * 0.0 + F27[i] * 0.0
+        if finite != 0.0:
+            info[5] = info[5] + 2.0  # flag: the next wrench is not finite
+    else:
+        for i in range(27):
+            F27[i] = 0.0
+    return OK, -1

@@ -180,8 +180,9 @@ def reduce_phase_planar(
     C = np.empty((nv, nv))
     G = np.empty(nv)
     nle = np.empty(nv)
-    _kpl.mass_matrix(JT, JI, KS, M)
-    _kpl.bias_terms(JT, JI, KS, nle, G)
+    work = np.empty((JT.shape[0], 6))
+    _kpl.mass_matrix(JT, JI, KS, M, work)
+    _kpl.bias_terms(JT, JI, KS, nle, G, work)
     _kpl.coriolis_matrix(JT, JI, KS, C)
     for c in range(contact_ids.shape[0]):
         _kpl.spatial_rows(JI, FT, FP, KS, contact_ids[c], J6[c], Jd6[c], True)
