@@ -592,8 +592,17 @@ def moment_arm(params: HydraulicParameters, q_joints: np.ndarray) -> np.ndarray:
     """Moment arm dx_L/dq [m/rad], shape (6,), at joint angles q_joints [rad] (6,).
 
     ``dx_L/dq = s a b sin(phi0 + s q) / x_L`` (the paper's h, Eq. 34). Positive when
-    increasing q extends the cylinder.
+    increasing q extends the cylinder. A float64 (6,) input takes a compiled path with the
+    same operations (bit for bit the numpy result; the controllers call this every sample).
     """
+    q = q_joints
+    if type(q) is np.ndarray and q.shape == (_N,) and q.dtype == np.float64:
+        from ._kernels.plant import moment_arms
+
+        p = params
+        out = np.empty(_N)
+        moment_arms(p.pivot_angle_offset, p.direction_sign, p._ab2, p._2ab, p._sab, q, out)
+        return out
     return _length_and_arm(params, q_joints)[1]
 
 

@@ -369,3 +369,26 @@ def test_closed_loop_point_contact_phase_matches_reference(exo, hyd, rng):
     ]
     _assert_logs_close(runs[0], runs[1], "FARC+C2 RHS")
     assert np.abs(runs[1].log["F_hm"]).max() > 1e-3
+
+
+def test_compiled_moment_arm_and_filtered_difference_are_bitwise_numpy(hyd, rng):
+    """hydraulics.moment_arm and FilteredDifference.update take compiled paths for (6,)
+    float arrays; they repeat numpy's operations, so the results are identical bit for bit."""
+    from exo_pin.control.differentiator import FilteredDifference
+    from exo_pin.hydraulics import _length_and_arm
+
+    for _ in range(50):
+        q = rng.uniform(hyd.lower_limits, hyd.upper_limits)
+        np.testing.assert_array_equal(hy.moment_arm(hyd, q), _length_and_arm(hyd, q)[1])
+    fast, ref = FilteredDifference(6, 1e-4), FilteredDifference(6, 1e-4)
+    x0 = rng.normal(size=6)
+    fast.reset(x0)
+    ref.reset(x0)
+    for _ in range(50):
+        x = rng.normal(size=6)
+        a = fast.update(x)
+        ref.v *= ref.alpha  # the numpy transcription of the update
+        ref.v += (1.0 - ref.alpha) / ref.dt * (x - ref.x_prev)
+        ref.x_prev[:] = x
+        np.testing.assert_array_equal(a, ref.v)
+        np.testing.assert_array_equal(fast.x_prev, ref.x_prev)

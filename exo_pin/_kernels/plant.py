@@ -124,6 +124,15 @@ def hydraulic_rhs(hp, q, v, P1, P2, x_v, tau, P1_dot, P2_dot):
         P2_dot[j] = beta / V2 * (A2 * xdot_L - Q2 + Q_leak)
 
 
+@njit(cache=True, nogil=True)
+def moment_arms(phi0, sign, ab2, two_ab, sab, q, out):
+    """exo_pin.hydraulics.moment_arm's arithmetic: ``s a b sin(phi0 + s q) / x_L`` into out (6,)."""
+    for j in range(out.shape[0]):
+        phi = phi0[j] + sign[j] * q[j]
+        x_L = math.sqrt(ab2[j] - two_ab[j] * math.cos(phi))
+        out[j] = sab[j] * math.sin(phi) / x_L
+
+
 @njit(cache=True)
 def valve_rhs(hp, x_v, xdot_v, u, xdot_out, xddot_out):
     """Second-order valve: ``x_v'' = w^2 (sat(u) - x_v) - 2 zeta w x_v'`` (all (6,))."""

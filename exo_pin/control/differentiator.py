@@ -13,6 +13,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from .._validate import positive
 from ..exceptions import ParameterError
@@ -43,6 +44,9 @@ class FilteredDifference:
     def update(self, x) -> np.ndarray:
         """Feed the next sample; returns the rate estimate (a view, updated in place)."""
         a = self.alpha
+        if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == self.v.shape and x.ndim == 1:
+            _filtered_difference(self.v, self.x_prev, x, a, (1.0 - a) / self.dt)  # same operations, compiled
+            return self.v
         self.v *= a
         self.v += (1.0 - a) / self.dt * (x - self.x_prev)
         self.x_prev[:] = x
@@ -126,6 +130,14 @@ class StateVariableFilter:
         Z[:n] = X
         Z[n] = Z[n + 1]
         return Derivatives(X[0], X[1], X[2], X[3])
+
+
+@njit(cache=True, nogil=True)
+def _filtered_difference(v, x_prev, x, a, c):
+    """FilteredDifference.update in place: ``v = a v + c (x - x_prev)``, ``x_prev = x``."""
+    for i in range(v.shape[0]):
+        v[i] = v[i] * a + c * (x[i] - x_prev[i])
+        x_prev[i] = x[i]
 
 
 def _first_order_hold(n: int, w: float, dt: float) -> np.ndarray:
