@@ -147,13 +147,14 @@ class PlanarTree(NamedTuple):
     """A planar Pinocchio model as the arrays of the compiled kernel ``exo_pin._kernels.planar``.
 
     Attributes:
-        JT: per joint ``[tx, ty, tz, theta, ax, ay, m, cx, cy, Izz]`` [m, rad, -, kg, m, kg m^2],
-            shape (njoints, 10): placement in the parent joint frame, in-plane prismatic
-            axis, body mass, centre of mass (joint frame) and inertia about it; row 0 (the
-            universe) holds gravity ``(gx, gy)`` [m/s^2] in columns 0, 1.
+        JT: per joint ``[tx, ty, tz, theta, ax, ay, m, cx, cy, Izz, cos theta, sin theta]``
+            [m, rad, -, kg, m, kg m^2, -], shape (njoints, 12): placement in the parent joint
+            frame, in-plane prismatic axis, body mass, centre of mass (joint frame) and inertia
+            about it; row 0 (the universe) holds gravity ``(gx, gy)`` [m/s^2] in columns 0, 1.
         JI: per joint ``[parent, kind, idx_v]``, shape (njoints, 3), kind 0 fixed,
             1 prismatic, 2 revolute (``exo_pin._kernels.planar.FIXED`` ...).
-        FT: per frame ``[tx, ty, tz, theta]`` in its parent joint frame, shape (nframes, 4).
+        FT: per frame ``[tx, ty, tz, theta, cos theta, sin theta]`` in its parent joint frame,
+            shape (nframes, 6).
         FP: per frame its parent joint, shape (nframes,).
         KS: a work array for the kinematic state, shape (njoints, 12) (not thread-safe).
     """
@@ -185,7 +186,7 @@ def planar_tree(model: pin.Model) -> PlanarTree | None:
     if abs(g.linear[2]) > 0.0 or np.any(g.angular != 0.0):
         return None
     nj = model.njoints
-    JT = np.zeros((nj, 10))
+    JT = np.zeros((nj, _kpl.JT_COLUMNS))
     JI = np.zeros((nj, 3), dtype=np.int64)
     JT[0, 0], JT[0, 1] = g.linear[0], g.linear[1]
     for i in range(1, nj):
@@ -216,17 +217,18 @@ def planar_tree(model: pin.Model) -> PlanarTree | None:
         Ic = inertia.inertia  # about the centre of mass; only Izz acts in planar motion about z
         c = inertia.lever
         t = P.translation
-        JT[i] = (t[0], t[1], t[2], th, axis[0], axis[1], inertia.mass, c[0], c[1], Ic[2, 2])
+        R = P.rotation
+        JT[i] = (t[0], t[1], t[2], th, axis[0], axis[1], inertia.mass, c[0], c[1], Ic[2, 2], R[0, 0], R[1, 0])
         JI[i] = (model.parents[i], kind, joint.idx_v)
     nf = len(model.frames)
-    FT = np.zeros((nf, 4))
+    FT = np.zeros((nf, _kpl.FT_COLUMNS))
     FP = np.zeros(nf, dtype=np.int64)
     for k, f in enumerate(model.frames):
         th = _z_angle(f.placement.rotation)
         if th is None:
             return None
-        t = f.placement.translation
-        FT[k] = (t[0], t[1], t[2], th)
+        t, R = f.placement.translation, f.placement.rotation
+        FT[k] = (t[0], t[1], t[2], th, R[0, 0], R[1, 0])
         FP[k] = f.parentJoint
     for arr in (JT, JI, FT, FP):
         arr.flags.writeable = False

@@ -23,12 +23,13 @@ in the plane), the whole of what the simulator and the controllers ask of Pinocc
   inertia adds nothing to ``C``: ``J_w`` is constant and ``w x (I w)`` has no z part.
 
 The tree is the arrays of :class:`exo_pin.model.PlanarTree` (built once per model by
-:func:`exo_pin.model.planar_tree`): ``JT`` (nj, 10) float per joint
-``[tx, ty, tz, theta, ax, ay, m, cx, cy, Izz]`` (placement in the parent joint frame, in-plane
-prismatic axis in the joint frame, body mass, centre of mass in the joint frame, rotational
-inertia about the centre of mass), row 0 (the universe) holding gravity ``(gx, gy)`` in
-columns 0, 1; ``JI`` (nj, 3) int ``[parent, kind, idx_v]`` (kind FIXED, PRISMATIC, REVOLUTE);
-``FT`` (nf, 4) float frame placements ``[tx, ty, tz, theta]`` in their parent joint frames;
+:func:`exo_pin.model.planar_tree`): ``JT`` (nj, 12) float per joint
+``[tx, ty, tz, theta, ax, ay, m, cx, cy, Izz, cos theta, sin theta]`` (placement in the parent
+joint frame, in-plane prismatic axis in the joint frame, body mass, centre of mass in the joint
+frame, rotational inertia about the centre of mass), row 0 (the universe) holding gravity
+``(gx, gy)`` in columns 0, 1; ``JI`` (nj, 3) int ``[parent, kind, idx_v]`` (kind FIXED,
+PRISMATIC, REVOLUTE); ``FT`` (nf, 6) float frame placements
+``[tx, ty, tz, theta, cos theta, sin theta]`` in their parent joint frames;
 ``FP`` (nf,) int the frames' parent joints. The kinematic state ``KS`` (nj, 12) holds per
 joint the columns named below (``C_COS`` ...).
 
@@ -46,8 +47,12 @@ from numba import njit
 
 # Joint kinds (JI column 1).
 FIXED, PRISMATIC, REVOLUTE = 0, 1, 2
-# JT columns.
-T_X, T_Y, T_Z, T_TH, AX_X, AX_Y, MASS, COM_X, COM_Y, IZZ = range(10)
+# JT columns (T_COS, T_SIN: the placement rotation's R00, R10, i.e. cos and sin of T_TH).
+T_X, T_Y, T_Z, T_TH, AX_X, AX_Y, MASS, COM_X, COM_Y, IZZ, T_COS, T_SIN = range(12)
+JT_COLUMNS = 12
+# FT columns: translation, angle, its cos and sin (R00, R10).
+F_X, F_Y, F_Z, F_TH, F_COS, F_SIN = range(6)
+FT_COLUMNS = 6
 # JI columns.
 PARENT, KIND, IDX_V = range(3)
 # KS columns: world rotation (cos, sin), origin (x, y, z), angular rate, origin velocity,
@@ -75,9 +80,8 @@ def forward(JT, JI, q, v, KS):
         ty = JT[i, T_Y]
         rx = cl * tx - sl * ty  # R_lambda t (world)
         ry = sl * tx + cl * ty
-        th = JT[i, T_TH]
-        ct = math.cos(th)
-        st = math.sin(th)
+        ct = JT[i, T_COS]
+        st = JT[i, T_SIN]
         c = cl * ct - sl * st  # R_lambda Rz(theta)
         s = sl * ct + cl * st
         kind = JI[i, KIND]
@@ -130,13 +134,12 @@ def frame_pose(FT, FP, KS, f, out):
     out[0] = KS[i, C_PX] + c * tx - s * ty
     out[1] = KS[i, C_PY] + s * tx + c * ty
     out[2] = KS[i, C_PZ] + FT[f, 2]
-    th = FT[f, 3]
-    if th == 0.0:
+    if FT[f, F_TH] == 0.0:
         out[3] = c
         out[4] = s
     else:
-        ct = math.cos(th)
-        st = math.sin(th)
+        ct = FT[f, F_COS]
+        st = FT[f, F_SIN]
         out[3] = c * ct - s * st
         out[4] = s * ct + c * st
 
