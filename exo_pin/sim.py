@@ -529,20 +529,21 @@ class Plant:
         fx = self._fast_setup(x, u)
         if fx is None:
             return None
-        pl = self._fast_cache["planar"]
-        if pl is None:
-            return None
-        x, u = fx
-        tree, fr, Hh, aux0, F27, _ = pl
         c = self._fast_cache
-        info = c.get("info")
-        if info is None:
-            info = c["info"] = np.empty(6)
-            c["Hh8"] = np.zeros((8, 9))
-            c["no_grid"] = np.zeros((1, 9))
-            c["no_grid"].flags.writeable = False  # typed as HumanMotion's read-only grids
-        Hh = c["Hh8"]
-        _, _, _, _, c0, c1, _, W, si, _, _, _, d44, _ = c["ev"]
+        sim_args = c.get("sim")
+        if sim_args is None:
+            pl = c["planar"]
+            if pl is None:
+                return None
+            tree, fr, _, aux0, F27, _ = pl
+            _, _, _, _, c0, c1, _, W, si, _, _, _, d44, _ = c["ev"]
+            K, xs, _ = c["rk4"]
+            no_grid = np.zeros((1, 9))
+            no_grid.flags.writeable = False  # typed as HumanMotion's read-only grids
+            consts = (tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, K, xs, aux0, np.empty(6), F27)
+            sim_args = c["sim"] = (consts, np.zeros((8, 9)), no_grid, d44, c0, c1)
+        x, u = fx
+        consts, Hh, no_grid, d44, c0, c1 = sim_args
         if c0 >= 0:
             targets = self.contact_targets
             if targets is None:
@@ -560,7 +561,7 @@ class Plant:
         if grid:
             HP, HV, inv_spacing = human.poses, human.velocities, human._inv_spacing
         else:
-            HP = HV = c["no_grid"]
+            HP = HV = no_grid
             inv_spacing = 1.0
             if human is not None:
                 half, end = t + 0.5 * dt, t + dt
@@ -572,18 +573,17 @@ class Plant:
                     return None
                 if t_next != end and not self._human_rows(Hh, 3, t_next):
                     return None
-        K, xs, _ = c["rk4"]
         out = np.empty(x.shape[0])
         status, _ = _kp.planar_sim_step(
-            x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, tree.JT, tree.JI, tree.FT, tree.FP,
-            tree.KS, fr, W, si, K, xs, out, aux0, info, F27,
-        )  # fmt: skip
+            x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, out, *consts
+        )
         if status == _kp.HUMAN_OUT_OF_RANGE:
             return None  # the plain path raises HumanMotion's error
         if status != 0:
             return self._rk4_reference(t, x, u, dt, outputs), None, None, None, None, None, None
+        info, F27 = consts[11], consts[12]
         if outputs is not None:
-            self._planar_outputs(x, K[0], aux0, Hh[0].copy(), outputs)
+            self._planar_outputs(x, consts[8][0], consts[10], Hh[0].copy(), outputs)
         finite, P_min, P_max, pos_res, vel_res, res_ok = info.tolist()
         F_next = self._zero_F
         if human is not None:

@@ -803,7 +803,7 @@ def human_sample(HP, HV, inv_spacing, t, pose, vel):
 
 @njit(cache=True, nogil=True)
 def planar_sim_step(
-    x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, JT, JI, FT, FP, KS, fr, W, si, K, xs, out,
+    x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, out, JT, JI, FT, FP, KS, fr, W, si, K, xs,
     aux0, info, F27,
 ):  # fmt: skip
     """What the simulator does per plant step, in one call: :func:`planar_rk4` into ``out``,

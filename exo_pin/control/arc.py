@@ -179,28 +179,21 @@ class AdaptiveRobustLowLevel:
     def _command_fused(self, m: Measurement, desired: DesiredMotion) -> np.ndarray:
         """The whole sample in one compiled call (exo_pin._kernels.arc.c2_tick); the same
         arithmetic as :meth:`_command_fast` and :meth:`_command_reference`."""
-        tree, pi, pf, B_a, hp, J6, Jd6, H6 = self._tick
-        k = self.ind.size
+        head, k = self._tick
         out = np.empty(22 + k)
         d3, d4 = self.delta3, self.delta4
-        use_true = m.v is not None
-        have_prev = self._P_Ld_prev is not None
+        v = m.v
+        prev = self._P_Ld_prev
         status = _ka.c2_tick(
-            tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, pi, pf, B_a, hp, J6, Jd6, H6, m.q, self._v_hat,
-            m.P1, m.P2, m.F_hm, desired.q, desired.v, desired.a, self.y, self.w,
-            m.v if use_true else self._v_hat, use_true, d3.theta, d3.gains, d3.lower, d3.upper,
-            d4.theta, d4.gains, d4.lower, d4.upper, self._P_Ld_prev if have_prev else out[:6], have_prev, out,
+            *head, m.q, self._v_hat, m.P1, m.P2, m.F_hm, desired.q, desired.v, desired.a, self.y, self.w,
+            self._v_hat if v is None else v, v is not None, d3.theta, d3.gains, d3.lower, d3.upper,
+            d4.theta, d4.gains, d4.lower, d4.upper, out[:6] if prev is None else prev, prev is not None, out,
         )  # fmt: skip
         if status != _ka.TICK_OK:
             self._raise_tick_error(m, out[21 : 21 + k], status)
-        P_Ld = out[15:21]
         self._v_hat = out[6:15]
-        self._P_Ld_prev = P_Ld
-        self._signals = {
-            "velocity_estimate": self._v_hat,
-            "P_L_desired": P_Ld,
-            "tau_virtual_norm": out[21 + k],
-        }
+        self._P_Ld_prev = out[15:21]
+        self._signals = out  # the dict is made when asked for (signals())
         return out[0:6]
 
     def _raise_tick_error(self, m: Measurement, tau_d: np.ndarray, status: int) -> None:
@@ -300,12 +293,20 @@ class AdaptiveRobustLowLevel:
         return u
 
     def signals(self) -> Mapping[str, np.ndarray]:
-        return self._signals
+        sig = self._signals
+        if type(sig) is np.ndarray:  # the fused tick's output block
+            k = sig.shape[0] - 22
+            return {
+                "velocity_estimate": sig[6:15],
+                "P_L_desired": sig[15:21],
+                "tau_virtual_norm": sig[21 + k],
+            }
+        return sig
 
 
 def _fused_tick_spec(exo, phase: Phase, params, g: ARCGains, dt: float):
-    """What :func:`exo_pin._kernels.arc.c2_tick` needs for this phase, or None where it does
-    not apply (a non-planar model, a QP allocation)."""
+    """(the constant leading arguments of :func:`exo_pin._kernels.arc.c2_tick`, k) for this
+    phase, or None where the fused tick does not apply (a non-planar model, a QP allocation)."""
     from . import allocation
 
     tree = exo.planar_tree
@@ -341,8 +342,8 @@ def _fused_tick_spec(exo, phase: Phase, params, g: ARCGains, dt: float):
     pf[_ka.F_COND_ALLOC] = allocation.SINGULAR_CONDITION
     pf[_ka.F_EVEN] = allocation._EVEN_SPLIT_DISTANCE
     nv = exo.model.nv
-    return (
-        tree,
+    head = (
+        *(tree.JT, tree.JI, tree.FT, tree.FP, tree.KS),
         pi,
         pf,
         np.ascontiguousarray(exo.B_a),
@@ -351,6 +352,7 @@ def _fused_tick_spec(exo, phase: Phase, params, g: ARCGains, dt: float):
         np.zeros((len(idx.contact_ids), 6, nv)),
         np.zeros((len(idx.hm_ids), 6, nv)),
     )
+    return head, k
 
 
 def _make_allocator(exo, phase: Phase, params, mode: str):

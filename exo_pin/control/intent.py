@@ -224,7 +224,9 @@ class ForceIntentInference:
     def _desired_fast(self, m: Measurement) -> DesiredMotion:
         """desired() in one compiled call (exo_pin._kernels.intent.farc_update)."""
         tree, cfr, crow, ctg, hm_ids, K1Kf, rows = self._spec
-        F = np.ascontiguousarray(m.F_hm, dtype=float)
+        F = m.F_hm
+        if not (type(F) is np.ndarray and F.dtype == np.float64 and F.shape == (9,)):
+            F = np.ascontiguousarray(F, dtype=float)
         filt, est = self.filter, self.delta
         X = np.empty((filt.order, 9))
         q = self.q_m.copy()
@@ -235,7 +237,7 @@ class ForceIntentInference:
         self.q_m = q
         if status != _ki.OK:
             raise ClosureError(f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q)
-        self._signals = {"x_m": self.x_m, "delta1n": est.theta, "force_integral": self.x1}
+        self._signals = None  # made when asked for (signals())
         return DesiredMotion(X[0], X[1], X[2], X[3])
 
     def _invkine(self, x_m_c: np.ndarray, max_iterations: int = 8, tol: float = 1e-10) -> np.ndarray:
@@ -271,6 +273,8 @@ class ForceIntentInference:
         return q
 
     def signals(self) -> Mapping[str, np.ndarray]:
+        if self._signals is None:
+            return {"x_m": self.x_m, "delta1n": self.delta.value, "force_integral": self.x1}
         return self._signals
 
 
