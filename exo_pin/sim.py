@@ -500,13 +500,24 @@ class Plant:
         """One RK4 step in one compiled call (exo_pin._kernels.plant.planar_rk4); False to
         redo it on the reference path."""
         tree, fr, Hh, aux0, _, _ = pl
-        if self.human is not None and not (
+        W, si = self._fast_cache["ev"][7:9]
+        human = self.human
+        if type(human) is HumanMotion:  # sampled on its grid in the kernel
+            status, _ = _kp.planar_rk4_sampled(
+                x, u, t, dt, Hh, human.poses, human.velocities, human._inv_spacing,
+                tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, K, xs, out, aux0,
+            )  # fmt: skip
+            if status != 0:
+                return False
+            if outputs is not None:
+                self._planar_outputs(x, K[0], aux0, Hh[0].copy(), outputs)
+            return True
+        if human is not None and not (
             self._human_rows(Hh, 0, t)
             and self._human_rows(Hh, 1, t + 0.5 * dt)
             and self._human_rows(Hh, 2, t + dt)
         ):
             return False
-        W, si = self._fast_cache["ev"][7:9]
         status, _ = _kp.planar_rk4(
             x, u, dt, Hh, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, K, xs, out, aux0
         )

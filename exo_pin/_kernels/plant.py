@@ -869,3 +869,15 @@ def planar_sim_step(
         for i in range(27):
             F27[i] = 0.0
     return OK, -1
+
+
+@njit(cache=True, nogil=True)
+def planar_rk4_sampled(x, u, t, dt, Hh, HP, HV, inv_spacing, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
+    """:func:`planar_rk4` with the human's samples at t, t + dt/2, t + dt taken from its grid
+    (:func:`human_sample`) into Hh rows 0..5. Returns (HUMAN_OUT_OF_RANGE, -1) outside it."""
+    ok = human_sample(HP, HV, inv_spacing, t, Hh[0], Hh[1])
+    ok = ok and human_sample(HP, HV, inv_spacing, t + 0.5 * dt, Hh[2], Hh[3])
+    ok = ok and human_sample(HP, HV, inv_spacing, t + dt, Hh[4], Hh[5])
+    if not ok:
+        return HUMAN_OUT_OF_RANGE, -1
+    return planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0)
