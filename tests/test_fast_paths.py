@@ -392,3 +392,52 @@ def test_compiled_moment_arm_and_filtered_difference_are_bitwise_numpy(hyd, rng)
         ref.x_prev[:] = x
         np.testing.assert_array_equal(a, ref.v)
         np.testing.assert_array_equal(fast.x_prev, ref.x_prev)
+
+
+def test_human_grid_sampling_is_bitwise_human_motion_at(humans, rng):
+    """The compiled plant step samples a HumanMotion on its grid (exo_pin._kernels.plant.
+    human_sample): on and off the grid it gives HumanMotion.at(t) bit for bit; outside the
+    grid it refuses (HumanMotion.at raises there)."""
+    from exo_pin._kernels.plant import human_sample
+
+    human = humans["LSP"]
+    pose, vel = np.empty(9), np.empty(9)
+    times = [0.0, 1e-4, 0.5e-4, 0.0123, 0.02 + 0.5e-4, human.t_end, *rng.uniform(0.0, human.t_end, 200)]
+    for t in times:
+        assert human_sample(human.poses, human.velocities, human._inv_spacing, float(t), pose, vel)
+        h = human.at(float(t))
+        np.testing.assert_array_equal(pose, h.poses, err_msg=f"poses at t={t}")
+        np.testing.assert_array_equal(vel, h.velocities, err_msg=f"velocities at t={t}")
+    for t in (-1e-3, human.t_end + 1e-3, math.nan):
+        assert not human_sample(human.poses, human.velocities, human._inv_spacing, t, pose, vel)
+        with pytest.raises(exo_pin.ParameterError):
+            human.at(t)
+
+
+def test_fused_c2_tick_raises_the_reference_error(exo, hyd, humans):
+    """Where the fused C2 tick cannot allocate (a zero moment arm: B_r h singular), it raises
+    the reference path's error, type and message."""
+    from exo_pin.control.arc import AdaptiveRobustLowLevel
+    from exo_pin.control.controller import ControllerContext, DesiredMotion, Measurement
+
+    human = humans["LSP"]
+    h0 = human.at(0.0)
+    q = np.array(h0.q)
+    bad = hyd.with_changes()
+    offset = np.array(bad.pivot_angle_offset, dtype=float)
+    offset[2] = -float(bad.direction_sign[2]) * q[5]  # phi = 0 at q: zero moment arm at the hip
+    object.__setattr__(bad, "pivot_angle_offset", offset)  # past the range checks, on purpose
+    plant = sim.Plant(exo, hyd, P.LSP, human=human)
+    x = sim.static_initial_state(plant, q)
+    m = Measurement(0.0, q, x[18:24], x[24:30], np.zeros(9), P.LSP.foot_switches, P.LSP)
+    desired = DesiredMotion(q, np.zeros(9), np.zeros(9))
+    errors = []
+    for fast in (True, False):
+        c2 = AdaptiveRobustLowLevel(fast=fast)
+        c2.reset(ControllerContext(exo, bad, P.LSP, 1e-4, m, dict(plant.contact_targets)))
+        assert (c2._tick is not None) == fast
+        with pytest.raises(exo_pin.ExoPinError) as info:
+            c2.command(0.0, m, desired)
+        errors.append((type(info.value), str(info.value)))
+    assert errors[0] == errors[1]
+    assert "allocate_square" in errors[0][1]
