@@ -507,8 +507,10 @@ def reduced_model(robot: RigidBodyModel, phase: Phase, q, v) -> ReducedModel:
     ``v`` should satisfy ``J_c v = 0`` (see :func:`project_velocity`); C uses it as given.
     Raises SingularConstraintError when J_dep is singular (the configuration is in the message).
 
-    This is the fast path (a compiled kernel, exo_pin._kernels.reduction); :func:`reduced_model_reference`
-    is the plain transcription of the formulas, and a test holds the two together.
+    This is the fast path (a compiled kernel, exo_pin._kernels.reduction; for a planar robot M, C,
+    G and the Jacobians come from the planar rigid-body kernel exo_pin._kernels.planar in the same
+    call); :func:`reduced_model_reference` is the plain transcription of the formulas with
+    Pinocchio's terms, and a test holds the two together.
     """
     model, data = robot.model, robot.data
     q = _validate.vector("q", q, model.nq)

@@ -11,10 +11,15 @@ Each plant step is one fixed-step RK4 step (dt, default 1e-4 s) of
     P1', P2' from the chamber equations (Eq. 27),
 
 with the valve command u held constant over the step (zero-order hold). By default the
-right-hand side runs on a compiled fast path (``Plant(fast=True)``: one fused set of Pinocchio
-calls per evaluation, the rest in ``exo_pin._kernels.plant``); ``Plant(fast=False)`` is the
-reference path, the plain composition of the public functions; a test holds the two together
-to 1e-9. The controller is sampled every ``control_period`` (default dt). After each step the
+right-hand side runs on a compiled fast path (``Plant(fast=True)``): for a planar robot (the
+exoskeleton) a whole RK4 step is one compiled call on the planar rigid-body kernel
+(``exo_pin._kernels.planar``, kinematics and dynamics without Pinocchio calls; the human's
+samples are taken from its grid in the same call), and :func:`simulate` fuses that step with
+its invariant checks, the constraint residual and the next measurement's interface wrench
+(``exo_pin._kernels.plant.planar_sim_step``); other robots use one fused set of Pinocchio
+calls per evaluation. ``Plant(fast=False)`` is the reference path, the plain composition of
+the public functions; tests hold the two together to 1e-9, also over short closed-loop runs.
+The controller is sampled every ``control_period`` (default dt). After each step the
 invariants are checked:
 finite state, chamber pressures in ``[0, P_s + margin]``, constraint residual below
 ``max_constraint_residual``; the state is projected back onto the constraints when its
@@ -229,9 +234,11 @@ class Plant:
         interface: interface parameters (``exo_pin.interface.InterfaceParameters``); None for
             the default stiffness when a human is given.
         disturbance: optional ``t -> generalized force (9,)`` added to the rigid body [N, N m].
-        fast: evaluate the right-hand side on the compiled fast path (the default): one fused
-            set of Pinocchio calls per evaluation and the hydraulics, interface, KKT solve and
-            RK4 stage update in one compiled kernel (``exo_pin._kernels.plant``). False runs
+        fast: evaluate the right-hand side on the compiled fast path (the default): for a
+            planar robot one compiled call per RK4 step on the planar rigid-body kernel
+            (``exo_pin._kernels.planar`` and ``exo_pin._kernels.plant``), else one fused set of
+            Pinocchio calls per evaluation with the hydraulics, interface, KKT solve and RK4
+            stage update in one compiled kernel. False runs
             the reference path (the plain composition of :func:`~exo_pin.hydraulics.joint_torques`,
             :func:`~exo_pin.interface.interaction_wrench`,
             :func:`~exo_pin.constrained.forward_dynamics`, ...); both agree to round-off (a test

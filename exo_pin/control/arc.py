@@ -113,6 +113,11 @@ class AdaptiveRobustLowLevel:
     Args:
         gains: a fixed gain set, or a mapping phase name -> gains (``"default"`` for the rest);
             default: the paper's gains for double support in DSP and left support elsewhere.
+        fast: the compiled paths (the default): for a planar model with a square or ratio-rule
+            allocation one compiled call per sample (``exo_pin._kernels.arc.c2_tick``: reduced
+            model, observer, allocation, adaptation, valve law), else compiled kernels around the
+            allocation. False runs the numpy transcription with
+            :func:`~exo_pin.constrained.reduced_model_reference`; tests hold them together.
     """
 
     name = "C2"
