@@ -582,10 +582,11 @@ def _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev, pose):
 
 
 @njit(cache=True, nogil=True)
-def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
-    """The plant's state derivative at xs into K[row] on the planar kernel (as
-    :func:`plant_stage`, without the RK4 update). Returns OK, NON_FINITE, NOT_PD or SINGULAR."""
-    nv = xs.shape[0] // 2 - (6 if si[I_VALVE] != 0 else 0) - 6
+def _carve(W, si, nv, nj):
+    """Views of W's blocks for :func:`_stage_core`: (hp, B, gains, aux) and the work arrays
+    (M, nle, G, rhs, ev, Jh, Jc, gamma, Jf, af, pose, work, L, X, y, A, b) in its scratch block.
+    Made once per call of the compiled entry points (a reshape costs ~20 ns)."""
+    m = si[I_M]
     n_hyd = N_HYD_ROWS * 6
     w_gains = W_B + nv * 6
     w_aux = w_gains + 18
@@ -593,32 +594,6 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
     B = W[W_B:w_gains].reshape((nv, 6))
     gains = W[w_gains:w_aux].reshape((2, 9))
     aux = W[w_aux : w_aux + AUX_SIZE]
-    valve_dynamics = si[I_VALVE] != 0
-    m = si[I_M]
-    dx = K[row]
-    q = xs[0:nv]
-    v = xs[nv : 2 * nv]
-    s = 2 * nv
-    P1 = xs[s : s + 6]
-    P2 = xs[s + 6 : s + 12]
-    tau = aux[AUX_TAU : AUX_TAU + 6]
-    F = aux[AUX_F : AUX_F + 9]
-    ep = aux[AUX_POSE : AUX_POSE + 9]
-    lam = aux[AUX_LAM : AUX_LAM + m]
-    finite = 0.0
-    for i in range(2 * nv):
-        finite += xs[i] * 0.0
-    if finite != 0.0:
-        return NON_FINITE
-    _kpl.forward(JT, JI, q, v, KS)
-    x_v = xs[s + 12 : s + 18] if valve_dynamics else u
-    hydraulic_rhs(hp, q[nv - 6 :], v[nv - 6 :], P1, P2, x_v, tau, dx[s : s + 6], dx[s + 6 : s + 12])
-    if valve_dynamics:
-        valve_rhs(hp, xs[s + 12 : s + 18], xs[s + 18 : s + 24], u, dx[s + 12 : s + 18], dx[s + 18 : s + 24])
-    for j in range(6):
-        finite += tau[j] * 0.0
-    # work arrays: views of W's scratch block (no allocation per stage)
-    nj = JT.shape[0]
     o = w_aux + AUX_SIZE
     M = W[o : o + nv * nv].reshape((nv, nv))
     o += nv * nv
@@ -653,6 +628,47 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
     A = W[o : o + m * m].reshape((m, m))
     o += m * m
     b = W[o : o + m]
+    return (hp, B, gains, aux), (M, nle, G, rhs, ev, Jh, Jc, gamma, Jf, af, pose, work, L, X, y, A, b)
+
+
+@njit(cache=True, nogil=True)
+def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
+    """The plant's state derivative at xs into K[row] on the planar kernel (as
+    :func:`plant_stage`, without the RK4 update). Returns OK, NON_FINITE, NOT_PD or SINGULAR."""
+    nv = xs.shape[0] // 2 - (6 if si[I_VALVE] != 0 else 0) - 6
+    consts, ws = _carve(W, si, nv, JT.shape[0])
+    return _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, K[row])
+
+
+@njit(cache=True, nogil=True)
+def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx):
+    """:func:`planar_stage` with W's views made (:func:`_carve`); the derivative into dx."""
+    nv = xs.shape[0] // 2 - (6 if si[I_VALVE] != 0 else 0) - 6
+    hp, B, gains, aux = consts
+    M, nle, G, rhs, ev, Jh, Jc, gamma, Jf, af, pose, work, L, X, y, A, b = ws
+    valve_dynamics = si[I_VALVE] != 0
+    m = si[I_M]
+    q = xs[0:nv]
+    v = xs[nv : 2 * nv]
+    s = 2 * nv
+    P1 = xs[s : s + 6]
+    P2 = xs[s + 6 : s + 12]
+    tau = aux[AUX_TAU : AUX_TAU + 6]
+    F = aux[AUX_F : AUX_F + 9]
+    ep = aux[AUX_POSE : AUX_POSE + 9]
+    lam = aux[AUX_LAM : AUX_LAM + m]
+    finite = 0.0
+    for i in range(2 * nv):
+        finite += xs[i] * 0.0
+    if finite != 0.0:
+        return NON_FINITE
+    _kpl.forward(JT, JI, q, v, KS)
+    x_v = xs[s + 12 : s + 18] if valve_dynamics else u
+    hydraulic_rhs(hp, q[nv - 6 :], v[nv - 6 :], P1, P2, x_v, tau, dx[s : s + 6], dx[s + 6 : s + 12])
+    if valve_dynamics:
+        valve_rhs(hp, xs[s + 12 : s + 18], xs[s + 18 : s + 24], u, dx[s + 12 : s + 18], dx[s + 18 : s + 24])
+    for j in range(6):
+        finite += tau[j] * 0.0
     _kpl.mass_matrix(JT, JI, KS, M, work)
     _kpl.bias_terms(JT, JI, KS, nle, G, work)
     for i in range(nv):
@@ -704,10 +720,13 @@ def planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
     """
     nv = xs.shape[0] // 2 - (6 if si[I_VALVE] != 0 else 0) - 6
     w_aux = W_B + nv * 6 + 18
+    consts, ws = _carve(W, si, nv, JT.shape[0])
     for stage in range(4):
         hs = 0 if stage == 0 else (1 if stage < 3 else 2)
         src = x if stage == 0 else xs
-        status = planar_stage(src, u, JT, JI, FT, FP, KS, fr, Hh[2 * hs], Hh[2 * hs + 1], W, si, K, stage)
+        status = _stage_core(
+            src, u, JT, JI, FT, FP, KS, fr, Hh[2 * hs], Hh[2 * hs + 1], consts, ws, si, K[stage]
+        )
         if status != OK:
             return status, stage
         if stage == 0:
