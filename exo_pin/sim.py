@@ -11,10 +11,15 @@ Each plant step is one fixed-step RK4 step (dt, default 1e-4 s) of
     P1', P2' from the chamber equations (Eq. 27),
 
 with the valve command u held constant over the step (zero-order hold). By default the
-right-hand side runs on a compiled fast path (``Plant(fast=True)``: one fused set of Pinocchio
-calls per evaluation, the rest in ``exo_pin._kernels.plant``); ``Plant(fast=False)`` is the
-reference path, the plain composition of the public functions; a test holds the two together
-to 1e-9. The controller is sampled every ``control_period`` (default dt). After each step the
+right-hand side runs on a compiled fast path (``Plant(fast=True)``): for a planar robot (the
+exoskeleton) a whole RK4 step is one compiled call on the planar rigid-body kernel
+(``exo_pin._kernels.planar``, kinematics and dynamics without Pinocchio calls; the human's
+samples are taken from its grid in the same call), and :func:`simulate` fuses that step with
+its invariant checks, the constraint residual and the next measurement's interface wrench
+(``exo_pin._kernels.plant.planar_sim_step``); other robots use one fused set of Pinocchio
+calls per evaluation. ``Plant(fast=False)`` is the reference path, the plain composition of
+the public functions; tests hold the two together to 1e-9, also over short closed-loop runs.
+The controller is sampled every ``control_period`` (default dt). After each step the
 invariants are checked:
 finite state, chamber pressures in ``[0, P_s + margin]``, constraint residual below
 ``max_constraint_residual``; the state is projected back onto the constraints when its
@@ -46,6 +51,7 @@ from . import constrained
 from ._kernels import plant as _kp
 from .control.controller import Controller, ControllerContext, Measurement
 from .exceptions import ExoPinError, ParameterError
+from .human import HumanMotion
 from .hydraulics import (
     HydraulicParameters,
     _packed_parameters,
@@ -228,9 +234,11 @@ class Plant:
         interface: interface parameters (``exo_pin.interface.InterfaceParameters``); None for
             the default stiffness when a human is given.
         disturbance: optional ``t -> generalized force (9,)`` added to the rigid body [N, N m].
-        fast: evaluate the right-hand side on the compiled fast path (the default): one fused
-            set of Pinocchio calls per evaluation and the hydraulics, interface, KKT solve and
-            RK4 stage update in one compiled kernel (``exo_pin._kernels.plant``). False runs
+        fast: evaluate the right-hand side on the compiled fast path (the default): for a
+            planar robot one compiled call per RK4 step on the planar rigid-body kernel
+            (``exo_pin._kernels.planar`` and ``exo_pin._kernels.plant``), else one fused set of
+            Pinocchio calls per evaluation with the hydraulics, interface, KKT solve and RK4
+            stage update in one compiled kernel. False runs
             the reference path (the plain composition of :func:`~exo_pin.hydraulics.joint_torques`,
             :func:`~exo_pin.interface.interaction_wrench`,
             :func:`~exo_pin.constrained.forward_dynamics`, ...); both agree to round-off (a test
@@ -290,6 +298,11 @@ class Plant:
             if fx is not None:
                 x, u = fx
                 Kd = self._fast_cache["rk4"][2]
+                pl = self._fast_cache["planar"]
+                if pl is not None:
+                    if self._planar_eval(t, x, u, Kd, pl, outputs):
+                        return Kd[0].copy()
+                    return self._derivative_reference(t, x, u, outputs)
                 self._fast_eval(t, x, u, Kd, 0, -1, x, 0.0, x, outputs)
                 return Kd[0].copy()
         return self._derivative_reference(t, x, u, outputs)
@@ -339,6 +352,11 @@ class Plant:
                 dt = float(dt)
                 K, xs, _ = self._fast_cache["rk4"]
                 out = np.empty(x.shape[0])
+                pl = self._fast_cache["planar"]
+                if pl is not None:
+                    if self._planar_step(t, x, u, dt, K, xs, out, pl, outputs):
+                        return out
+                    return self._rk4_reference(t, x, u, dt, outputs)
                 ev = self._fast_eval
                 ev(t, x, u, K, 0, 0, x, dt, xs, outputs)
                 ev(t + 0.5 * dt, xs, u, K, 1, 1, x, dt, xs, None)
@@ -450,6 +468,12 @@ class Plant:
             plan=plan,
         )
         c["rk4"] = (K, np.zeros(n), np.zeros((1, n)))
+        tree = exo.planar_tree
+        c["planar"] = None
+        if tree is not None and _kp.planar_supported(si):
+            fr = np.array([plan.c0, plan.c1, *hm_ids], dtype=np.int64)
+            # Hh: the human's poses and velocities at t, t + dt/2, t + dt (zero without a human)
+            c["planar"] = (tree, fr, np.zeros((6, 9)), np.zeros(_kp.AUX_SIZE), np.empty(27), np.empty(2))
         c["ev"] = (
             model,
             data,
@@ -468,10 +492,174 @@ class Plant:
         )
         return True
 
+    def _human_rows(self, Hh, k, t) -> bool:
+        """The human's poses and velocities at t into rows 2k, 2k + 1 of Hh; False when they
+        are not two (9,) vectors (the reference path then runs and raises)."""
+        h = self.human.at(t)
+        p, w = h.poses, h.velocities
+        if not (_is_vec9(p) and _is_vec9(w)):
+            return False
+        Hh[2 * k] = p
+        Hh[2 * k + 1] = w
+        return True
+
+    def _planar_step(self, t, x, u, dt, K, xs, out, pl, outputs) -> bool:
+        """One RK4 step in one compiled call (exo_pin._kernels.plant.planar_rk4); False to
+        redo it on the reference path."""
+        tree, fr, Hh, aux0, _, _ = pl
+        W, si = self._fast_cache["ev"][7:9]
+        human = self.human
+        if type(human) is HumanMotion:  # sampled on its grid in the kernel
+            status, _ = _kp.planar_rk4_sampled(
+                x, u, t, dt, Hh, human.poses, human.velocities, human._inv_spacing,
+                tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, K, xs, out, aux0,
+            )  # fmt: skip
+            if status != 0:
+                return False
+            if outputs is not None:
+                self._planar_outputs(x, K[0], aux0, Hh[0].copy(), outputs)
+            return True
+        if human is not None and not (
+            self._human_rows(Hh, 0, t)
+            and self._human_rows(Hh, 1, t + 0.5 * dt)
+            and self._human_rows(Hh, 2, t + dt)
+        ):
+            return False
+        status, _ = _kp.planar_rk4(
+            x, u, dt, Hh, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, K, xs, out, aux0
+        )
+        if status != 0:
+            return False
+        if outputs is not None:
+            self._planar_outputs(x, K[0], aux0, Hh[0].copy(), outputs)
+        return True
+
+    def _sim_step(self, t: float, t_next: float, x: np.ndarray, u: np.ndarray, dt: float, outputs):
+        """simulate's plant step in one compiled call (exo_pin._kernels.plant.planar_sim_step).
+
+        Returns (x_next, F_next, finite, P_min, P_max, position residual, velocity residual),
+        F_next the interface wrench at (t_next, x_next) (None when it must be recomputed), or
+        None when the set-up is not on the planar fast path (simulate then takes the plain
+        sequence rk4_step, checks, constraint_residual, interaction, with the same results).
+        """
+        if not self.fast:
+            return None
+        fx = self._fast_setup(x, u)
+        if fx is None:
+            return None
+        c = self._fast_cache
+        sim_args = c.get("sim")
+        if sim_args is None:
+            pl = c["planar"]
+            if pl is None:
+                return None
+            tree, fr, _, aux0, F27, _ = pl
+            _, _, _, _, c0, c1, _, W, si, _, _, _, d44, _ = c["ev"]
+            K, xs, _ = c["rk4"]
+            no_grid = np.zeros((1, 9))
+            no_grid.flags.writeable = False  # typed as HumanMotion's read-only grids
+            consts = (tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, K, xs, aux0, np.empty(6), F27)
+            sim_args = c["sim"] = (consts, np.zeros((8, 9)), no_grid, d44, c0, c1)
+        x, u = fx
+        consts, Hh, no_grid, d44, c0, c1 = sim_args
+        if c0 >= 0:
+            targets = self.contact_targets
+            if targets is None:
+                return None
+            contacts = self.phase.contacts
+            try:  # the targets as given now (SE3 objects are mutable: no caching)
+                T0 = targets[contacts[0].frame].homogeneous
+                T1 = targets[contacts[1].frame].homogeneous if c1 >= 0 else d44
+            except (KeyError, AttributeError, TypeError):
+                return None
+        else:
+            T0 = T1 = d44
+        human = self.human
+        grid = type(human) is HumanMotion
+        if grid:
+            HP, HV, inv_spacing = human.poses, human.velocities, human._inv_spacing
+        else:
+            HP = HV = no_grid
+            inv_spacing = 1.0
+            if human is not None:
+                half, end = t + 0.5 * dt, t + dt
+                if not (
+                    self._human_rows(Hh, 0, t)
+                    and self._human_rows(Hh, 1, half)
+                    and self._human_rows(Hh, 2, end)
+                ):
+                    return None
+                if t_next != end and not self._human_rows(Hh, 3, t_next):
+                    return None
+        out = np.empty(x.shape[0])
+        status, _ = _kp.planar_sim_step(
+            x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, out, *consts
+        )
+        if status == _kp.HUMAN_OUT_OF_RANGE:
+            return None  # the plain path raises HumanMotion's error
+        if status != 0:
+            return self._rk4_reference(t, x, u, dt, outputs), None, None, None, None, None, None
+        info, F27 = consts[11], consts[12]
+        if outputs is not None:
+            self._planar_outputs(x, consts[8][0], consts[10], Hh[0].copy(), outputs)
+        finite, P_min, P_max, pos_res, vel_res, res_ok = info.tolist()
+        F_next = self._zero_F
+        if human is not None:
+            F_next = F27[0:9].copy() if res_ok < 2.0 else None  # None: the plain path raises
+        if res_ok % 2.0 != 1.0:
+            pos_res = vel_res = None
+        return out, F_next, finite == 1.0, P_min, P_max, pos_res, vel_res
+
+    def _planar_eval(self, t, x, u, Kd, pl, outputs) -> bool:
+        """One right-hand-side evaluation at (t, x) into Kd[0] on the planar kernel."""
+        tree, fr, Hh, _, _, _ = pl
+        if self.human is not None and not self._human_rows(Hh, 0, t):
+            return False
+        W, si, aux = self._fast_cache["ev"][7:10]
+        status = _kp.planar_stage(
+            x, u, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, Hh[0], Hh[1], W, si, Kd, 0
+        )
+        if status != 0:
+            return False
+        if outputs is not None:
+            self._planar_outputs(x, Kd[0], aux, Hh[0].copy(), outputs)
+        return True
+
+    def _planar_outputs(self, x, dx, aux, hpose, outputs) -> None:
+        """Fill ``outputs`` (as the reference path does) from a planar evaluation at x."""
+        plan = self._fast_cache["plan"]
+        m = len(plan.crow)
+        if any(foot[4] is not None for foot in plan.feet):  # heel/toe wrenches shift to the sole
+            _fk(self.exo.model, self.exo.data, x[0:9])
+        lam = aux[_kp.AUX_LAM : _kp.AUX_LAM + m].copy()
+        fd = constrained._fast_result(self.exo, self.phase, plan, dx[9:18].copy(), lam)
+        human = self.human is not None
+        outputs["tau"] = aux[_kp.AUX_TAU : _kp.AUX_TAU + 6].copy()
+        outputs["F_hm"] = aux[_kp.AUX_F : _kp.AUX_F + 9].copy() if human else self._zero_F
+        outputs["x_h"] = hpose if human else None
+        outputs["F_L"] = fd.F_L
+        outputs["F_R"] = fd.F_R
+        outputs["dynamics"] = fd
+
     def _interaction_fast(self, t, q, v):
         """Plant.interaction on the compiled path; None to fall back to the reference."""
         if not self._fast_ready():
             return None
+        pl = self._fast_cache["planar"]
+        if pl is not None:
+            h = self.human.at(t)
+            hpose, hvel = h.poses, h.velocities
+            if not (_is_vec9(hpose) and _is_vec9(hvel) and _is_vec9(q) and _is_vec9(v)):
+                return None
+            tree, fr, _, _, out, _ = pl
+            W, si = self._fast_cache["ev"][7:9]
+            _kp.planar_interaction(
+                q, v, hpose, hvel, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, out
+            )
+            F = out[0:9].copy()
+            if not math.isfinite(F.dot(F) + hvel.dot(hvel) + q.dot(q) + v.dot(v)):
+                return None  # the reference raises the documented error
+            return F, hpose
         model, data, Jw, _, _, _, hm_ids, W, si, *_ = self._fast_cache["ev"]
         h = self.human.at(t)
         hpose, hvel = h.poses, h.velocities
@@ -592,6 +780,13 @@ class Plant:
         except (KeyError, AttributeError, TypeError):
             return None
         q = x[0:9]
+        pl = c["planar"]
+        if pl is not None:
+            tree, fr, _, _, _, out = pl
+            ok = _kp.planar_constraint_residual(
+                q, x[9:18], T0, T1, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, si, out
+            )
+            return (float(out[0]), float(out[1])) if ok else None
         _fk(model, data, q)
         _jacobians(model, data)
         H0 = _placement(model, data, c0).homogeneous
@@ -829,16 +1024,21 @@ def simulate(
     phase_names = tuple(ph.name for ph in ALL_PHASES)
     phase_index = {name: k for k, name in enumerate(phase_names)}
 
+    sq_, sP1, sP2, sv_ = L.q, L.P1, L.P2, L.v
+    no_switches = (False, False, False, False)
+
     def measure(t: float, x: np.ndarray, F_hm: np.ndarray) -> Measurement:
+        xc = x.copy()  # one copy; the measurement's arrays are views of it
+        phase = plant.phase
         return Measurement(
             t,
-            x[L.q].copy(),
-            x[L.P1].copy(),
-            x[L.P2].copy(),
+            xc[sq_],
+            xc[sP1],
+            xc[sP2],
             np.array(F_hm, dtype=float),
-            plant.phase.foot_switches or (False, False, False, False),
-            plant.phase,
-            x[L.v].copy() if options.true_velocity else None,
+            phase.foot_switches or no_switches,
+            phase,
+            xc[sv_] if options.true_velocity else None,
         )
 
     F0, _ = plant.interaction(0.0, x[L.q], x[L.v])
@@ -930,13 +1130,22 @@ def simulate(
     residual = 0.0
     t = 0.0
     sample = 0
+    sq, sv = L.q, L.v
+    F_next = None  # the interface wrench at (t, x) when the fused step computed it
+    cls = type(plant)  # the fused step stands for these three; a subclass overriding one opts out
+    fusable = (
+        getattr(cls, "rk4_step", None) is Plant.rk4_step
+        and getattr(cls, "constraint_residual", None) is Plant.constraint_residual
+        and getattr(cls, "interaction", None) is Plant.interaction
+    )
+    max_res, proj_tol = options.max_constraint_residual, options.projection_tolerance
     try:
         for step in range(n_steps):
             t = step * dt
             if step % n_ctrl == 0:
-                F_now, _ = plant.interaction(t, x[L.q], x[L.v])
+                F_now = F_next if F_next is not None else plant.interaction(t, x[sq], x[sv])[0]
                 u = np.array(controller.step(t, measure(t, x, F_now)), dtype=float)
-                if u.shape != (6,) or not np.isfinite(u).all():
+                if u.shape != (6,) or not math.isfinite(u.sum()):
                     raise NonFiniteStateError(
                         f"controller returned a non-finite or mis-shaped command {u} at t={t:.4f} s", t
                     )
@@ -944,15 +1153,28 @@ def simulate(
                 sample += 1
             else:
                 want = False
-            x_next = plant.rk4_step(t, x, u, dt, outputs if want else None)
+            fused = (
+                plant._sim_step(t, (step + 1) * dt, x, u, dt, outputs if want else None) if fusable else None
+            )
+            if fused is None:
+                x_next = plant.rk4_step(t, x, u, dt, outputs if want else None)
+                finite = P_min = pos_res = None
+                F_next = None
+            else:
+                x_next, F_next, finite, P_min, P_max, pos_res, vel_res = fused
             if want:  # the sample at t: state, command and outputs at the start of the step
                 record(t, x, u, residual)
             x = x_next
             # -- invariants
-            if not np.isfinite(x).all():
+            if finite is None:
+                finite = bool(np.isfinite(x).all())
+            if not finite:
                 raise NonFiniteStateError(f"state became non-finite at t={t + dt:.4f} s (divergence)", t + dt)
-            P1, P2 = x[L.P1], x[L.P2]
-            if P1.min() < 0.0 or P2.min() < 0.0 or P1.max() > p_hi or P2.max() > p_hi:
+            if P_min is None:
+                P1, P2 = x[L.P1], x[L.P2]
+                P_min, P_max = min(P1.min(), P2.min()), max(P1.max(), P2.max())
+            if P_min < 0.0 or P_max > p_hi:
+                P1, P2 = x[L.P1], x[L.P2]
                 bad = [
                     f"{name}[{j}]={val[j]:.3e} Pa"
                     for name, val in (("P1", P1), ("P2", P2))
@@ -963,20 +1185,23 @@ def simulate(
                     f"chamber pressure out of [0, {p_hi:.3e}] Pa at t={t + dt:.4f} s: {', '.join(bad)}",
                     t + dt,
                 )
-            pos_res, vel_res = plant.constraint_residual(x)
+            if pos_res is None:
+                pos_res, vel_res = plant.constraint_residual(x)
             residual = pos_res
-            if pos_res > options.max_constraint_residual:
+            if pos_res > max_res:
                 raise ConstraintDriftError(
-                    f"constraint residual {pos_res:.3e} m/rad > {options.max_constraint_residual:.1e} "
+                    f"constraint residual {pos_res:.3e} m/rad > {max_res:.1e} "
                     f"at t={t + dt:.4f} s (phase {plant.phase.name})",
                     t + dt,
                 )
-            if pos_res > options.projection_tolerance or vel_res > options.projection_tolerance:
+            if pos_res > proj_tol or vel_res > proj_tol:
                 x = plant.project(x)
+                F_next = None
             if supervisor is not None:
                 new_phase = supervisor.phase(t + dt, plant, x)
                 if new_phase is not plant.phase:
                     x, _ = plant.switch_phase(new_phase, x)
+                    F_next = None
             if bar is not None:
                 bar.update(1)
     except SimulationError as err:

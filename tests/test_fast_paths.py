@@ -278,3 +278,166 @@ def test_exo_interaction_state_is_unchanged(exo, rng):
             expected = [M.translation[0], M.translation[1], math.atan2(R[1, 0], R[0, 0])]
             np.testing.assert_array_equal(state.poses[3 * k : 3 * k + 3], expected)
             np.testing.assert_array_equal(state.velocities[3 * k : 3 * k + 3], w[[0, 1, 5]])
+
+
+# ----------------------------------------------------------------------------- closed loop
+class _SwayingHuman:
+    """A human whose interaction poses sway about the exoskeleton's initial ones (for phases
+    without a paper trajectory): x_h(t) = x_h0 + a sin(w t), per component."""
+
+    def __init__(self, poses0, amplitude, omega=2 * math.pi * 2.0):
+        self.p0, self.a, self.w = np.asarray(poses0, dtype=float), np.asarray(amplitude, dtype=float), omega
+
+    def at(self, t):
+        from exo_pin.human import HumanSample
+
+        s, c = math.sin(self.w * t), math.cos(self.w * t)
+        return HumanSample(self.p0 + self.a * s, self.a * self.w * c, None, None)
+
+
+def _closed_loop(exo, hyd, phase, human, x0_q, x0_v, targets, controller_name, fast, duration):
+    from exo_pin.control.presets import build_controller
+
+    plant = sim.Plant(exo, hyd, phase, human=human, contact_targets=targets, fast=fast)
+    x0 = sim.static_initial_state(plant, x0_q, x0_v)
+    ctrl = build_controller(controller_name)
+    ctrl.high.fast = fast
+    if hasattr(ctrl.low, "fast"):
+        ctrl.low.fast = fast
+    opts = sim.SimulationOptions(duration=duration, progress=False)
+    result = sim.simulate(plant, ctrl, x0, opts)
+    if fast:  # the compiled paths did run
+        assert plant._fast_cache.get("planar") is not None, "the plant's planar step did not run"
+        assert ctrl.high._spec is not None, "FARC's compiled update did not run"
+        if controller_name.endswith("C2") and phase.name in ("LSP", "DSP"):
+            assert ctrl.low._tick is not None, "C2's fused tick did not run"
+    return result
+
+
+def _assert_logs_close(a, b, what):
+    assert a.log.n == b.log.n and a.log.names == b.log.names, what
+    for key in b.log.names:
+        x, y = a.log[key], b.log[key]
+        if key == "constraint_residual":  # round-off itself: compare absolutely
+            assert np.nanmax(np.abs(x - y)) <= 1e-12, f"{what}: constraint residual differs"
+            continue
+        if key == "phase":
+            np.testing.assert_array_equal(x, y)
+            continue
+        err = _rel(np.nan_to_num(x), np.nan_to_num(y))
+        assert err <= RTOL, f"{what}: log signal {key}: fast vs reference relative error {err:.2e}"
+
+
+#: Horizon of the closed-loop comparisons [s]. The closed loop itself amplifies round-off:
+#: C2's command is ~1e6 V/rad sensitive to the measured angles (high-gain backstepping, the
+#: backward difference of P_Ld, FARC's 1500 rad/s differentiator), so that in the *same* code
+#: one ulp more on the initial ankle angle moves the valve command by 1.4e-9 of its scale
+#: after 0.02 s (measured, FARC+C2 in LSP). Two implementations that differ in round-off can
+#: agree to 1e-9 only over a horizon shorter than that; signals that start at zero (the
+#: desired velocity) need some ticks to build the scale they are compared with.
+HORIZON = {"FARC+C2": 0.005, "FARC+C1": 0.01}
+
+
+@pytest.mark.parametrize("controller", ["FARC+C2", "FARC+C1"])
+@pytest.mark.parametrize("name", ["LSP", "DSP"])
+def test_closed_loop_matches_reference(exo, hyd, humans, controller, name):
+    """A short closed-loop run (:data:`HORIZON`) of FARC over C2 / C1 with the paper's human:
+    the fast paths (plant on the planar kernel, FARC, C2, the reduced model) and the reference
+    paths (Pinocchio and numpy) give the same log, every signal, to 1e-9 of its scale."""
+    human = humans[name]
+    h0 = human.at(0.0)
+    q0, v0 = np.array(h0.q), np.array(h0.v)
+    runs = [
+        _closed_loop(exo, hyd, human.phase, human, q0, v0, None, controller, fast, HORIZON[controller])
+        for fast in (True, False)
+    ]
+    _assert_logs_close(runs[0], runs[1], f"{controller} {name}")
+    assert np.abs(runs[1].log["F_hm"]).max() > 1e-3, "the human should load the interface"
+
+
+def test_closed_loop_point_contact_phase_matches_reference(exo, hyd, rng):
+    """FARC+C2 in right heel strike (a flat foot and a point contact, QP allocation): same log."""
+    from exo_pin.interface import exo_interaction_state
+
+    q, v, targets = consistent_state(exo, P.RHS, rng)
+    v = np.zeros(9)
+    poses0 = exo_interaction_state(exo, q, v).poses
+    human = _SwayingHuman(poses0, [1e-3, 5e-4, 2e-3, 0.0, 0.0, 0.0, 5e-4, 5e-4, 2e-3])  # mm, mrad
+    runs = [
+        _closed_loop(exo, hyd, P.RHS, human, q, v, dict(targets), "FARC+C2", fast, HORIZON["FARC+C2"])
+        for fast in (True, False)
+    ]
+    _assert_logs_close(runs[0], runs[1], "FARC+C2 RHS")
+    assert np.abs(runs[1].log["F_hm"]).max() > 1e-3
+
+
+def test_compiled_moment_arm_and_filtered_difference_are_bitwise_numpy(hyd, rng):
+    """hydraulics.moment_arm and FilteredDifference.update take compiled paths for (6,)
+    float arrays; they repeat numpy's operations, so the results are identical bit for bit."""
+    from exo_pin.control.differentiator import FilteredDifference
+    from exo_pin.hydraulics import _length_and_arm
+
+    for _ in range(50):
+        q = rng.uniform(hyd.lower_limits, hyd.upper_limits)
+        np.testing.assert_array_equal(hy.moment_arm(hyd, q), _length_and_arm(hyd, q)[1])
+    fast, ref = FilteredDifference(6, 1e-4), FilteredDifference(6, 1e-4)
+    x0 = rng.normal(size=6)
+    fast.reset(x0)
+    ref.reset(x0)
+    for _ in range(50):
+        x = rng.normal(size=6)
+        a = fast.update(x)
+        ref.v *= ref.alpha  # the numpy transcription of the update
+        ref.v += (1.0 - ref.alpha) / ref.dt * (x - ref.x_prev)
+        ref.x_prev[:] = x
+        np.testing.assert_array_equal(a, ref.v)
+        np.testing.assert_array_equal(fast.x_prev, ref.x_prev)
+
+
+def test_human_grid_sampling_is_bitwise_human_motion_at(humans, rng):
+    """The compiled plant step samples a HumanMotion on its grid (exo_pin._kernels.plant.
+    human_sample): on and off the grid it gives HumanMotion.at(t) bit for bit; outside the
+    grid it refuses (HumanMotion.at raises there)."""
+    from exo_pin._kernels.plant import human_sample
+
+    human = humans["LSP"]
+    pose, vel = np.empty(9), np.empty(9)
+    times = [0.0, 1e-4, 0.5e-4, 0.0123, 0.02 + 0.5e-4, human.t_end, *rng.uniform(0.0, human.t_end, 200)]
+    for t in times:
+        assert human_sample(human.poses, human.velocities, human._inv_spacing, float(t), pose, vel)
+        h = human.at(float(t))
+        np.testing.assert_array_equal(pose, h.poses, err_msg=f"poses at t={t}")
+        np.testing.assert_array_equal(vel, h.velocities, err_msg=f"velocities at t={t}")
+    for t in (-1e-3, human.t_end + 1e-3, math.nan):
+        assert not human_sample(human.poses, human.velocities, human._inv_spacing, t, pose, vel)
+        with pytest.raises(exo_pin.ParameterError):
+            human.at(t)
+
+
+def test_fused_c2_tick_raises_the_reference_error(exo, hyd, humans):
+    """Where the fused C2 tick cannot allocate (a zero moment arm: B_r h singular), it raises
+    the reference path's error, type and message."""
+    from exo_pin.control.arc import AdaptiveRobustLowLevel
+    from exo_pin.control.controller import ControllerContext, DesiredMotion, Measurement
+
+    human = humans["LSP"]
+    h0 = human.at(0.0)
+    q = np.array(h0.q)
+    bad = hyd.with_changes()
+    offset = np.array(bad.pivot_angle_offset, dtype=float)
+    offset[2] = -float(bad.direction_sign[2]) * q[5]  # phi = 0 at q: zero moment arm at the hip
+    object.__setattr__(bad, "pivot_angle_offset", offset)  # past the range checks, on purpose
+    plant = sim.Plant(exo, hyd, P.LSP, human=human)
+    x = sim.static_initial_state(plant, q)
+    m = Measurement(0.0, q, x[18:24], x[24:30], np.zeros(9), P.LSP.foot_switches, P.LSP)
+    desired = DesiredMotion(q, np.zeros(9), np.zeros(9))
+    errors = []
+    for fast in (True, False):
+        c2 = AdaptiveRobustLowLevel(fast=fast)
+        c2.reset(ControllerContext(exo, bad, P.LSP, 1e-4, m, dict(plant.contact_targets)))
+        assert (c2._tick is not None) == fast
+        with pytest.raises(exo_pin.ExoPinError) as info:
+            c2.command(0.0, m, desired)
+        errors.append((type(info.value), str(info.value)))
+    assert errors[0] == errors[1]
+    assert "allocate_square" in errors[0][1]
