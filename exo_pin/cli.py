@@ -4,6 +4,7 @@
     exo-pin list [--dir DIR]
     exo-pin run SCENARIO [--controller NAME] [--set KEY=VALUE ...] [--out DIR]
     exo-pin reproduce [--out DIR] [--quick] [--jobs N]
+    exo-pin walk [--steps N] [--out DIR] [--html FILE] [--viz]
 
 Exit codes: 0 done, 2 bad input (one-line message ``exo-pin: error: ...``, no traceback),
 1 a run failed (its error on one line; the other runs still complete and are written).
@@ -131,6 +132,70 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         + f" in {result.wall_time_s:.0f} s"
     )
     return 1 if result.failed or result.figure_error else 0
+
+
+def _cmd_walk(args: argparse.Namespace) -> int:
+    from .walk import WalkParameters, run_walk
+
+    params = WalkParameters().with_steps(args.steps)
+    if args.step_length is not None or args.cadence is not None:
+        from dataclasses import replace
+
+        pattern = params.pattern
+        if args.step_length is not None:
+            pattern = replace(pattern, step_length=args.step_length)
+        if args.cadence is not None:
+            pattern = replace(pattern, cadence=args.cadence)
+        params = replace(params, pattern=pattern)
+    out = Path(args.out) if args.out else Path("out") / "walk"
+    html = Path(args.html) if args.html else None
+    if html is not None and html.exists() and html.is_dir():
+        print(f"exo-pin walk: error: --html {html} is a folder; expected a file name", file=sys.stderr)
+        return 2
+    result = run_walk(params, out_dir=out, progress=None if args.progress else False, echo=_echo)
+    m = result.metrics
+    written = [str(out / "metrics.json"), str(out / "log.npz")]
+    try:
+        from .plots import walk_figure
+
+        fig_path = walk_figure(result.log, out / "walk.png")
+        written.append(str(fig_path))
+    except Exception as err:  # a figure failure must not hide the run's result
+        print(f"exo-pin walk: figure failed: {_one_line(err)}", file=sys.stderr)
+    if html is not None:
+        from .viz import export_html
+
+        written.append(str(export_html(result.log, None, html, human=result.human, title=_walk_title(m))))
+    back_rms = ", ".join(f"{x:.1f}" for x in m["force_rms"]["back"])
+    back_max = ", ".join(f"{x:.1f}" for x in m["force_max"]["back"])
+    print(
+        f"steps {m['steps_completed']}/{params.steps}; back force RMS [{back_rms}] max [{back_max}] N, N, N m; "
+        f"min normal force {m['min_normal_force_N']:.1f} N; feasibility violations "
+        f"{m['feasibility_violations']}; constraint residual max {m['constraint_residual_max']:.1e}"
+    )
+    print("wrote " + ", ".join(written))
+    if args.viz:
+        from .viz import show_live
+
+        show_live(result.log, None, human=result.human, hold=True, print_fn=_echo)
+    if result.error is not None:
+        print(f"exo-pin walk: run failed: {result.error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _walk_title(metrics: dict) -> str:
+    return f"exo_pin walk: {metrics['steps_completed']} steps, FARC+C2"
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
 
 
 def _echo(msg: str) -> None:
@@ -262,6 +327,40 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--out", metavar="DIR", default=None, help="output folder (default: out/sweep-<spec>)")
     swp.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     swp.set_defaults(func=_cmd_sweep)
+
+    wlk = sub.add_parser(
+        "walk",
+        help="walk N steps through the whole gait sequence under FARC+C2",
+        description="The human walks N steps (the Winter gait adapted to the exoskeleton's phases); the "
+        "exoskeleton follows under FARC+C2 through LSP, RHS, DSP, LTO, RSP, LHS, DSP, RTO, ..., switching "
+        "phases on its foot switches. Writes DIR/log.npz, DIR/metrics.json and DIR/walk.png (phases, back "
+        "interaction force, joint angles).",
+        epilog="Example: exo-pin walk --steps 6 --out out/walk --html out/walk/walk.html",
+    )
+    wlk.add_argument(
+        "--steps", type=_positive_int, default=6, metavar="N", help="number of steps (default 6)"
+    )
+    wlk.add_argument(
+        "--step-length",
+        type=_positive_float,
+        default=None,
+        metavar="M",
+        help="step length [m] (default 0.35)",
+    )
+    wlk.add_argument(
+        "--cadence", type=_positive_float, default=None, metavar="SPM", help="steps per minute (default 60)"
+    )
+    wlk.add_argument("--out", metavar="DIR", default=None, help="output folder (default: out/walk)")
+    wlk.add_argument(
+        "--html", metavar="FILE", default=None, help="also export the walk as a self-contained HTML page"
+    )
+    wlk.add_argument(
+        "--viz",
+        action="store_true",
+        help="show the walk in a live meshcat viewer (prints its URL; Ctrl-C stops)",
+    )
+    wlk.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    wlk.set_defaults(func=_cmd_walk)
     return parser
 
 

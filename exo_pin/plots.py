@@ -12,6 +12,8 @@ with units:
   the back (and at the right cuff in LSP), Fx and Fy [N] on the left axis and Tz [N m] on
   the right one; for Set 2 also FARC's Delta1n estimate (the inferred human pose) of each
   frame, as its change since t = 0 ([m] left, [rad] right).
+- the walk (``exo-pin walk``, :func:`walk_figure`): phases, interaction forces and joint
+  angles over the whole walk.
 
 A run that failed shows what its log holds, with a note giving the error; a run without a
 log shows only the note. The module never touches pyplot's global state (it builds
@@ -35,6 +37,7 @@ __all__ = [
     "save_figure",
     "scenario_figure",
     "tracking_figure",
+    "walk_figure",
 ]
 
 #: (paper Set, phase) -> the paper's figure number.
@@ -305,3 +308,76 @@ def scenario_figure(
             **common,
         )
     return figure_name(scenario), fig
+
+
+# ----------------------------------------------------------------------------- the walk
+_WALK_PHASES = ("LSP", "RHS", "DSP", "LTO", "RSP", "LHS", "RTO")
+_WALK_COLORS = {
+    "LSP": "#9ecae1",
+    "RHS": "#fdae6b",
+    "DSP": "#c7e9c0",
+    "LTO": "#fcbba1",
+    "RSP": "#dadaeb",
+    "LHS": "#fdd0a2",
+    "RTO": "#fee0d2",
+}
+
+
+def walk_figure(log, path: str | Path | None = None, *, title: str | None = None) -> Figure | Path:
+    """The walk (``exo-pin walk``): phases, interaction wrenches and joint angles over time.
+
+    Rows: (1) the exoskeleton's phase as coloured bands and the minimum normal ground force
+    [N] (signal ``min_normal_force`` when the log has it); (2) the back interaction wrench
+    Fx, Fy [N] (left axis) and Tz [N m] (right axis); (3) the cuff forces |F| [N];
+    (4) the six joint angles q1..q6 [rad]. Returns the Figure, or the PNG path when ``path``
+    is given.
+    """
+    fig = Figure(figsize=(11, 10), layout="constrained")
+    axes = fig.subplots(4, 1, sharex=True)
+    fig.suptitle(title or "exo_pin walk under FARC+C2")
+    if log is None or not log.n:
+        _note(axes[0], "no samples were logged")
+        return save_figure(fig, path) if path is not None else fig
+    t = log["t"]
+    phase = log["phase"]
+    ax = axes[0]
+    starts = np.flatnonzero(np.r_[True, phase[1:] != phase[:-1]])
+    ends = np.r_[starts[1:], len(t) - 1]
+    seen = set()
+    for a, b in zip(starts, ends, strict=True):
+        name = log.phase_names[int(phase[a])]
+        ax.axvspan(t[a], t[b], color=_WALK_COLORS.get(name, "0.9"), label=None if name in seen else name)
+        seen.add(name)
+        ax.text(0.5 * (t[a] + t[b]), 1.02, name, transform=ax.get_xaxis_transform(), ha="center", fontsize=7)
+    if "min_normal_force" in log:
+        Fn = np.where(np.isfinite(log["min_normal_force"]), log["min_normal_force"], np.nan)
+        ax.plot(t, Fn, color="k", lw=0.8, label="min normal force")
+        ax.axhline(0.0, color="r", lw=0.6, ls="--")
+    ax.set_ylabel("normal force [N]")
+    ax.legend(loc="upper right", fontsize=7, ncol=4)
+    F = log["F_hm"]
+    ax = axes[1]
+    ax.plot(t, F[:, 0], label="back Fx", color=_COLORS[0])
+    ax.plot(t, F[:, 1], label="back Fy", color=_COLORS[1])
+    ax.set_ylabel("back force [N]")
+    twin = ax.twinx()
+    twin.plot(t, F[:, 2], label="back Tz", color=_COLORS[2], lw=0.8)
+    twin.set_ylabel("back torque [N m]")
+    handles = ax.get_legend_handles_labels()
+    handles2 = twin.get_legend_handles_labels()
+    ax.legend(handles[0] + handles2[0], handles[1] + handles2[1], loc="upper right", fontsize=7)
+    ax = axes[2]
+    for k, frame in ((1, "l_cuff"), (2, "r_cuff")):
+        ax.plot(t, np.hypot(F[:, 3 * k], F[:, 3 * k + 1]), label=f"{_FRAME_TITLES[frame]} |F|")
+    ax.set_ylabel("cuff force [N]")
+    ax.legend(loc="upper right", fontsize=7)
+    ax = axes[3]
+    q = log["q"]
+    for j, name in enumerate(_JOINTS):
+        ax.plot(t, q[:, 3 + j], label=name, lw=0.9)
+    ax.set_ylabel("joint angle [rad]")
+    ax.set_xlabel("t [s]")
+    ax.legend(loc="upper right", fontsize=7, ncol=3)
+    if log.meta.get("failed"):
+        _note(axes[3], f"run stopped: {log.meta['failed']}")
+    return save_figure(fig, path) if path is not None else fig

@@ -7,6 +7,17 @@ phase with :func:`exo_pin.phases.phase_from_foot_switches` (patterns that match 
 keep the current one), and :class:`ScheduleSupervisor` switches at given times (for
 scripted studies and tests).
 
+Walking (:mod:`exo_pin.walk`). A locked contact cannot lift off geometrically (the plant holds
+it on the ground), so heel off and toe off must come from elsewhere: given ``human`` (an
+object with ``foot_switches(t)``, e.g. :class:`exo_pin.human.WalkingMotion`), a switch whose
+point the current phase holds on the ground reads the human's switch (it releases when the
+wearer lifts that heel or toe), while a free point reads the plant's geometry (heel strike
+and foot flat are contact events of the exoskeleton itself). Given ``sequence`` (e.g.
+:data:`exo_pin.phases.GAIT_SEQUENCE`), the supervisor only moves forward along it, at most
+``max_skip`` phases at once (a phase is skipped when its two events fall in one step, e.g.
+the toe lands after the other heel has risen): a swing toe grazing the ground cannot send
+the walk back to a toe-off phase.
+
 Controller switching is bumpless by construction: the controllers re-seed their
 integrators and observers from the current measurement when ``Measurement.phase`` changes
 and keep their adaptation states per component (see FARC and C2).
@@ -19,6 +30,8 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
+from .. import _validate
+from ..exceptions import ParameterError
 from ..phases import ALL_PHASES, Phase, phase_from_foot_switches
 
 __all__ = ["FootSwitchSupervisor", "ScheduleSupervisor", "foot_switches"]
@@ -36,16 +49,132 @@ def foot_switches(exo, q: np.ndarray, tolerance: float = 1e-3) -> tuple[bool, bo
 
 
 class FootSwitchSupervisor:
-    """Phase from the foot switches of the plant's state; unknown patterns keep the phase."""
+    """Phase from the foot switches of the plant's state; unknown patterns keep the phase.
 
-    def __init__(self, phases: Sequence[Phase] = ALL_PHASES, tolerance: float = 1e-3):
+    Args:
+        phases: the phases whose ``foot_switches`` patterns are recognised.
+        tolerance: height [m] below which a free switch point counts as pressed.
+        human: optional ``foot_switches(t) -> (4 bools)``; held switches release with it.
+        sequence: optional cyclic phase order to follow (forward only).
+        max_skip: with ``sequence``, how many phases one switch may skip.
+        rearm_height: with ``human``, a switch released by the human stays open until its
+            point has risen above this height [m] (hysteresis: a heel that has just been
+            released is still within ``tolerance`` of the ground).
+        contact_forces: with ``human``, the held switches also follow the plant's ground
+            forces (unilateral contact): a flat foot's heel releases only once the wearer's
+            heel is off and the foot's centre of pressure has reached within ``cop_margin``
+            [m] of its toe (the exoskeleton's foot can then roll onto its toe), and a toe
+            contact, or a whole flat foot, releases when its normal force becomes negative
+            (the foot is pulled off the ground). Heel contacts after heel strike do not
+            release by force.
+
+    Attributes:
+        transitions: (t [s], phase name) of every switch made, in order.
+    """
+
+    def __init__(
+        self,
+        phases: Sequence[Phase] = ALL_PHASES,
+        tolerance: float = 1e-3,
+        *,
+        human=None,
+        sequence: Sequence[Phase] | None = None,
+        max_skip: int = 2,
+        rearm_height: float = 5e-3,
+        contact_forces: bool = False,
+        cop_margin: float = 0.01,
+    ):
         self.phases = tuple(phases)
-        self.tolerance = tolerance
+        self.tolerance = _validate.positive("FootSwitchSupervisor.tolerance", tolerance)
+        self.human = human
+        self.sequence = tuple(sequence) if sequence is not None else None
+        if isinstance(max_skip, bool) or not isinstance(max_skip, int) or max_skip < 0:
+            raise ParameterError(f"FootSwitchSupervisor.max_skip: expected an integer >= 0, got {max_skip!r}")
+        self.max_skip = max_skip
+        self.rearm_height = _validate.positive("FootSwitchSupervisor.rearm_height", rearm_height)
+        self._armed = [True, True, True, True]
+        self.contact_forces = bool(contact_forces)
+        self.cop_margin = float(cop_margin)
+        #: (t [s], frame, reason) of every release decided by the ground forces.
+        self.force_events: list[tuple[float, str, str]] = []
+        self._position: int | None = None
+        self.transitions: list[tuple[float, str]] = []
+
+    def switches(self, t: float, plant, x: np.ndarray) -> tuple[bool, bool, bool, bool]:
+        """The switch pattern (l_heel, l_toe, r_heel, r_toe) the supervisor acts on at t [s]."""
+        q = x[plant.layout.q]
+        geometric = foot_switches(plant.exo, q, self.tolerance)
+        if self.human is None:
+            return geometric
+        held = plant.phase.foot_switches or (False, False, False, False)
+        human = list(self.human.foot_switches(t))
+        if self.contact_forces and any(held):
+            human = self._force_switches(t, plant, x, held, human)
+        out = []
+        for k, frame in enumerate(SWITCH_FRAMES):
+            if held[k]:
+                self._armed[k] = False  # once released, it re-arms at rearm_height
+                out.append(human[k])
+                continue
+            height = plant.exo.data.oMf[plant.exo.frame_id(frame)].translation[1]
+            if not self._armed[k]:
+                self._armed[k] = bool(height > self.rearm_height)
+            # a disarmed point still closes if it sinks into the ground
+            out.append(geometric[k] and (self._armed[k] or height < -self.tolerance))
+        return tuple(out)  # type: ignore[return-value]
+
+    def _force_switches(self, t, plant, x, held, human) -> list[bool]:
+        """The held switches' states from the wearer and the plant's ground forces."""
+        from ..constrained import contact_feasibility
+
+        outputs: dict = {}
+        plant.derivative(t, x, np.zeros(6), outputs)  # ground forces do not depend on u
+        report = contact_feasibility(plant.exo, plant.phase, x[plant.layout.q], outputs["dynamics"])
+        out = list(human)
+        for c in report.contacts:
+            prefix = c.frame.split("_")[0]
+            k_heel, k_toe = SWITCH_FRAMES.index(f"{prefix}_heel"), SWITCH_FRAMES.index(f"{prefix}_toe")
+            if c.frame.endswith("sole"):
+                if c.normal_force < 0.0:
+                    out[k_heel] = out[k_toe] = False
+                    self.force_events.append((float(t), c.frame, "pulled"))
+                    continue
+                out[k_toe] = True  # a loaded flat foot keeps its toe down
+                rolled = (
+                    c.cop is not None
+                    and c.cop_range is not None
+                    and c.cop >= c.cop_range[1] - self.cop_margin
+                )
+                out[k_heel] = bool(human[k_heel] or not rolled)
+                if not out[k_heel]:
+                    self.force_events.append((float(t), c.frame, "rolled onto the toe"))
+            elif c.frame.endswith("toe"):
+                out[k_toe] = bool(human[k_toe] and c.normal_force >= 0.0)
+                if human[k_toe] and c.normal_force < 0.0:
+                    self.force_events.append((float(t), c.frame, "pulled"))
+            else:  # a heel after heel strike: held until the foot is flat
+                out[k_heel] = True
+        return out
 
     def phase(self, t: float, plant, x: np.ndarray) -> Phase:
-        switches = foot_switches(plant.exo, x[plant.layout.q], self.tolerance)
-        found = phase_from_foot_switches(switches, self.phases)
-        return plant.phase if found is None else found
+        found = phase_from_foot_switches(self.switches(t, plant, x), self.phases)
+        if found is None or found is plant.phase:
+            return plant.phase
+        if self.sequence is not None:
+            seq = self.sequence
+            n = len(seq)
+            if self._position is None or seq[self._position] is not plant.phase:
+                matches = [k for k, p in enumerate(seq) if p is plant.phase]
+                if not matches:
+                    return plant.phase
+                self._position = matches[0]
+            ahead = [(self._position + j) % n for j in range(1, self.max_skip + 2)]
+            step = next((k for k in ahead if seq[k] is found), None)
+            if step is None:
+                return plant.phase
+            self._position = step
+        self.transitions.append((float(t), found.name))
+        return found
 
 
 class ScheduleSupervisor:
@@ -53,8 +182,6 @@ class ScheduleSupervisor:
 
     def __init__(self, times: Sequence[float], phases: Sequence[Phase]):
         if len(times) != len(phases):
-            from ..exceptions import ParameterError
-
             raise ParameterError(f"ScheduleSupervisor: {len(times)} times but {len(phases)} phases")
         self.times = np.asarray(times, dtype=float)
         self.phases = tuple(phases)

@@ -1,0 +1,418 @@
+"""A continuous walk through the whole gait sequence (DESIGN.md sections 4, 6, 7 and 9).
+
+The human walks N steps (:class:`exo_pin.human.WalkingMotion`, the clinical gait adapted to
+the exoskeleton's phases); the exoskeleton, under FARC+C2
+(:func:`exo_pin.control.presets.build_controller`), follows it through
+LSP -> RHS -> DSP -> LTO -> RSP -> LHS -> DSP -> RTO -> ... :
+
+- the plant starts at the human's initial configuration and velocity (left single support),
+  its chamber pressures holding it (:func:`exo_pin.sim.static_initial_state`), so the
+  interaction force starts at zero;
+- a :class:`~exo_pin.control.supervisor.FootSwitchSupervisor` on the gait sequence switches
+  phases: heel strike and foot flat when the exoskeleton's own heel / toe reaches the ground
+  (geometric contact events, tolerance ``switch_tolerance``), heel off and toe off when the
+  wearer's heel / toe leaves it (from the human's motion). On each switch the simulator locks
+  the new contacts where they are, applies the plastic impact map and closes the state
+  (:meth:`exo_pin.sim.Plant.switch_phase`); the controllers switch bumplessly;
+- C2 uses its single-support gains in every phase (:func:`walk_gain_overrides`);
+- after the run, the contact feasibility report
+  (:func:`exo_pin.constrained.contact_feasibility`: normal force >= 0, friction within mu,
+  centre of pressure within the foot) is computed at every logged control step from the
+  logged state, torques and interaction wrench, and stored in the log
+  (``feasible``, ``min_normal_force``) and the metrics.
+
+Bumpless differentiator. FARC's invkine (Eq. 37) enforces every locked contact at its
+pose, so when a heel or a toe locks, the dependent coordinates of q_m jump by the inner loop's
+tracking error in the newly locked directions (about 10 mrad at heel strike), and the
+4th-order differentiator (1500 rad/s) turns that step into acceleration spikes of ~1e3 rad/s^2
+that no cylinder force can follow (the allocation QP is infeasible within 1 ms). The walk
+therefore wraps the FARC high level's differentiator (:class:`BumplessDifferentiator`): on the
+sample of a phase switch it shifts the filter's state by the jump of its input, so the desired
+motion jumps by the same amount (C2 absorbs a small step of ``z2`` through K2 and K3) while
+its derivatives stay continuous -- the bumpless transfer of DESIGN.md section 7 extended to
+the differentiator. The jumps are recorded (``metrics["desired_jumps_rad"]``).
+
+A step is one heel strike, the double support and the toe off that follows: it is completed
+when the next single support begins. :func:`run_walk` returns a :class:`WalkResult`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import _validate, constrained
+from .exceptions import ParameterError
+from .human import WalkingMotion, WalkingPattern
+from .hydraulics import HydraulicParameters
+from .interface import InterfaceParameters
+from .model import ExoModel
+from .phases import GAIT_SEQUENCE, phase_by_name
+
+__all__ = [
+    "BumplessDifferentiator",
+    "WalkParameters",
+    "WalkResult",
+    "run_walk",
+    "walk_gain_overrides",
+    "walk_metrics",
+]
+
+_SINGLE_SUPPORT = ("LSP", "RSP")
+
+
+def walk_gain_overrides() -> dict:
+    """The walk's override of :data:`exo_pin.control.presets.GAINS`: C2 runs its single-support
+    set (the paper's LSP gains, K2 = 40, K3 = 100, K4 = 100) in double support too.
+
+    Why: with the paper's double-support set (K2 = 320, K3 = K4 = 800) and the ratio-rule
+    allocation, entering DSP from RHS (foot flat) ends in a pressure fault within 1 ms
+    (measured: left-ankle P1 > 7.5 MPa at the first foot flat) -- the ratio rule asks for an
+    instant load split (P_Ld from ~300 N to ~7900 N, beyond the cylinder bounds) and K4 = 800
+    drives the valves to saturation. The Sets start in DSP with matched pressures and never
+    meet that step. FARC's gains are unchanged.
+    """
+    from .control.arc import ARCGains
+
+    lsp = ARCGains.paper("LSP")
+    return {"C2": {"DSP": lsp, "default": lsp}}
+
+
+@dataclass(frozen=True)
+class WalkParameters:
+    """Parameters of a walk.
+
+    Attributes:
+        pattern: the human's walk (steps, step length [m], cadence [steps/min], gait
+            adaptations), :class:`exo_pin.human.WalkingPattern`.
+        translational_stiffness: interface stiffness of x and y at back and cuffs [N/m].
+        rotational_stiffness: interface stiffness of theta [N m/rad].
+        controller: a controller of :data:`exo_pin.control.presets.CONTROLLER_NAMES` with a
+            FARC high level (the walk has no joint reference to track).
+        dt: plant and controller step [s].
+        switch_tolerance: height [m] at which a free heel or toe switch closes.
+        mu: friction coefficient of the feasibility report [-].
+        max_constraint_residual: constraint drift [m, rad] that stops the run.
+    """
+
+    pattern: WalkingPattern = field(default_factory=WalkingPattern)
+    translational_stiffness: float = 1e4
+    rotational_stiffness: float = 500.0
+    controller: str = "FARC+C2"
+    dt: float = 1e-4
+    switch_tolerance: float = 1e-4
+    mu: float = 0.8
+    max_constraint_residual: float = 1e-6
+
+    def __post_init__(self):
+        if not isinstance(self.pattern, WalkingPattern):
+            raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
+        for name in (
+            "translational_stiffness",
+            "rotational_stiffness",
+            "dt",
+            "switch_tolerance",
+            "mu",
+            "max_constraint_residual",
+        ):
+            object.__setattr__(self, name, _validate.positive(f"WalkParameters.{name}", getattr(self, name)))
+        from .control.presets import CONTROLLER_NAMES
+
+        farc = tuple(c for c in CONTROLLER_NAMES if c.startswith("FARC"))
+        if self.controller not in farc:
+            raise ParameterError(
+                f"WalkParameters.controller: expected one of {list(farc)}, got {self.controller!r}"
+            )
+
+    @property
+    def steps(self) -> int:
+        return self.pattern.steps
+
+    def with_steps(self, steps: int) -> WalkParameters:
+        """The same walk with another number of steps."""
+        return replace(self, pattern=replace(self.pattern, steps=steps))
+
+    @property
+    def interface(self) -> InterfaceParameters:
+        return InterfaceParameters.uniform(self.translational_stiffness, self.rotational_stiffness)
+
+
+@dataclass(frozen=True)
+class WalkResult:
+    """A finished (or failed) walk.
+
+    Attributes:
+        parameters: the :class:`WalkParameters`.
+        human: the human's :class:`~exo_pin.human.WalkingMotion`.
+        log: the simulation log (``exo_pin.sim.SimulationLog``) with the feasibility signals.
+        metrics: :func:`walk_metrics` plus the simulator's summary.
+        transitions: the exoskeleton's phase switches as (t [s], phase name).
+        wall_time_s: wall time of the closed loop [s].
+        error: the one-line error that stopped the run, or None when it completed.
+        out_dir: where the files went (or None).
+    """
+
+    parameters: WalkParameters
+    human: WalkingMotion
+    log: object
+    metrics: dict
+    transitions: tuple[tuple[float, str], ...]
+    wall_time_s: float
+    error: str | None = None
+    out_dir: Path | None = None
+
+    @property
+    def completed(self) -> bool:
+        """All steps done, no invariant violated."""
+        return self.error is None and self.metrics["steps_completed"] >= self.parameters.steps
+
+
+class BumplessDifferentiator:
+    """Wraps a :class:`~exo_pin.control.differentiator.StateVariableFilter` of a FARC high
+    level so that a phase switch does not step its input.
+
+    On the first update after the owner's phase changed, the jump of the input
+    ``Delta = x - x_prev - dt y'`` is taken out and blended back in over ``blend_time``:
+    the filter is fed ``x - Delta (1 - s(tau / blend_time))`` with s the quintic smoothstep,
+    so the desired motion stays continuous and its derivatives stay of order
+    ``|Delta| / blend_time^k`` instead of ``|Delta| w^k``.
+
+    Attributes:
+        blend_time: [s].
+        jumps: (phase name, max |Delta| [rad or m]) per phase switch.
+    """
+
+    def __init__(self, inner, owner, blend_time: float = 0.1):
+        self.inner = inner
+        self.owner = owner
+        self.blend_time = _validate.positive("blend_time", blend_time)
+        self._phase = owner.phase
+        self._offsets: list[list] = []  # [Delta (size,), elapsed time [s]]
+        self.jumps: list[tuple[str, float]] = []
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def reset(self, *args, **kwargs) -> None:
+        self._offsets = []
+        self.inner.reset(*args, **kwargs)
+
+    def update(self, x):
+        f = self.inner
+        if self.owner.phase is not self._phase:
+            Z, n = f._Z, f.order
+            previous = Z[n] + self._offset()  # the raw input of the last sample
+            jump = x - previous - f.dt * Z[1]
+            self._offsets.append([jump.copy(), 0.0])
+            self._phase = self.owner.phase
+            self.jumps.append((self._phase.name, float(np.abs(jump).max())))
+        for item in self._offsets:
+            item[1] += f.dt
+        self._offsets = [item for item in self._offsets if item[1] < self.blend_time]
+        return f.update(x - self._offset())
+
+    def _offset(self):
+        total = 0.0
+        for jump, elapsed in self._offsets:
+            u = min(elapsed / self.blend_time, 1.0)
+            total = total + jump * (1.0 - u * u * u * (u * (6.0 * u - 15.0) + 10.0))
+        return total
+
+
+class _WalkController:
+    """A cascade controller whose FARC differentiator is made bumpless (see the module docstring)."""
+
+    def __init__(self, cascade):
+        self.cascade = cascade
+        self.name = cascade.name
+        self.differentiator: BumplessDifferentiator | None = None
+
+    def reset(self, context) -> None:
+        self.cascade.reset(context)
+        high = self.cascade.high
+        self.differentiator = BumplessDifferentiator(high.filter, high)
+        high.filter = self.differentiator
+
+    def step(self, t, measurement):
+        return self.cascade.step(t, measurement)
+
+    def signals(self):
+        return self.cascade.signals()
+
+
+def _feasibility(exo: ExoModel, log, mu: float) -> dict[str, np.ndarray]:
+    """Feasibility of the ground wrenches at every logged sample: ``feasible`` (bool),
+    ``min_normal_force`` [N] (inf with no contact), and counts per condition."""
+    n = log.n
+    q, v, tau, F = log["q"], log["v"], log["tau"], log["F_hm"]
+    phases = log["phase"]
+    feasible = np.ones(n, dtype=bool)
+    normal = np.full(n, math.inf)
+    kinds = {"normal": 0, "friction": 0, "cop": 0}
+    first: list[str] = []
+    cache = {}
+    for k in range(n):
+        name = log.phase_names[int(phases[k])]
+        phase = cache.get(name) or cache.setdefault(name, phase_by_name(name))
+        if not phase.contacts:
+            continue
+        fd = constrained.forward_dynamics(exo, phase, q[k], v[k], tau[k], F[k])
+        rep = constrained.contact_feasibility(exo, phase, q[k], fd, mu=mu)
+        normal[k] = rep.min_normal_force
+        if rep.violations:
+            feasible[k] = False
+            for c in rep.contacts:
+                kinds["normal"] += not c.ok_normal
+                kinds["friction"] += c.ok_normal and not c.ok_friction
+                kinds["cop"] += c.ok_normal and not c.ok_cop
+            if len(first) < 5:
+                first.append(f"t={log['t'][k]:.4f} s {name}: " + "; ".join(rep.violations))
+    return {"feasible": feasible, "min_normal_force": normal, "kinds": kinds, "first": first}
+
+
+def walk_metrics(log, transitions, feasibility: dict, human: WalkingMotion) -> dict:
+    """The walk's summary: steps completed, phase sequence, back force RMS / max, feasibility.
+
+    Returns a JSON-ready dict with ``steps_completed`` (int), ``phase_sequence`` ([str]),
+    ``force_rms`` / ``force_max`` (``{"back": [Fx, Fy, Tz]}`` and the cuffs) [N, N, N m],
+    ``min_normal_force_N`` [N], ``feasibility_violations`` (samples with any violation),
+    ``feasibility_violations_by_kind``, ``constraint_residual_max`` [m, rad].
+    """
+    sequence = [log.meta.get("initial_phase", "LSP")] + [name for _, name in transitions]
+    steps = sum(1 for name in sequence[1:] if name in _SINGLE_SUPPORT)
+    F = log["F_hm"]
+    rms = np.sqrt(np.mean(F**2, axis=0)) if log.n else np.full(9, np.nan)
+    peak = np.max(np.abs(F), axis=0) if log.n else np.full(9, np.nan)
+    normal = feasibility["min_normal_force"]
+    on_ground = np.isfinite(normal)
+    human_sequence = [name for _, name in human.schedule()]
+    return {
+        "steps_completed": int(steps),
+        "phase_sequence": sequence,
+        "human_phase_sequence": human_sequence,
+        "transitions_s": [[round(t, 6), name] for t, name in transitions],
+        "force_rms": {f: rms[3 * k : 3 * k + 3].tolist() for k, f in enumerate(("back", "l_cuff", "r_cuff"))},
+        "force_max": {
+            f: peak[3 * k : 3 * k + 3].tolist() for k, f in enumerate(("back", "l_cuff", "r_cuff"))
+        },
+        "min_normal_force_N": float(normal[on_ground].min()) if on_ground.any() else math.nan,
+        "feasibility_violations": int((~feasibility["feasible"]).sum()),
+        "feasibility_violations_by_kind": dict(feasibility["kinds"]),
+        "feasibility_first_violations": list(feasibility["first"]),
+        "constraint_residual_max": float(np.nanmax(log["constraint_residual"])) if log.n else 0.0,
+    }
+
+
+def run_walk(
+    parameters: WalkParameters | None = None,
+    *,
+    out_dir: str | Path | None = None,
+    progress: bool | None = None,
+    exo: ExoModel | None = None,
+    hydraulics: HydraulicParameters | None = None,
+    echo: Callable[[str], None] | None = None,
+) -> WalkResult:
+    """Walk ``parameters.pattern.steps`` steps; write ``log.npz`` and ``metrics.json`` to ``out_dir``.
+
+    A run stopped by a violated invariant is not raised: the result carries ``error`` and the
+    log so far (its metrics say how many steps were completed).
+
+    Args:
+        parameters: the walk (default :class:`WalkParameters`).
+        out_dir: output folder (created), or None for no files.
+        progress: progress bar (None: when the run is slow).
+        exo, hydraulics: the plant's and controller's models (default: the packaged ones).
+        echo: called with one-line progress messages.
+    """
+    from .control.presets import build_controller
+    from .control.supervisor import FootSwitchSupervisor
+    from .sim import (
+        Plant,
+        SimulationError,
+        SimulationOptions,
+        atomic_write_text,
+        simulate,
+        static_initial_state,
+    )
+
+    p = parameters or WalkParameters()
+    exo = exo or ExoModel.from_urdf()
+    hydraulics = hydraulics or HydraulicParameters.from_toml()
+    say = echo or (lambda msg: None)
+    human = WalkingMotion.build(exo, p.pattern, dt=p.dt)
+    say(f"human: {human!r}")
+    interface = p.interface
+    first = phase_by_name(human.phase_name_at(0.0))
+    plant = Plant(exo, hydraulics, first, human=human, interface=interface)
+    h0 = human.at(0.0)
+    x0 = static_initial_state(plant, np.array(h0.q), np.array(h0.v))
+    controller = _WalkController(
+        build_controller(p.controller, interface=interface, gains=walk_gain_overrides())
+    )
+    supervisor = FootSwitchSupervisor(
+        tolerance=p.switch_tolerance, human=human, sequence=GAIT_SEQUENCE, max_skip=1
+    )
+    duration = math.floor(human.t_end / p.dt) * p.dt
+    options = SimulationOptions(
+        duration=duration, dt=p.dt, max_constraint_residual=p.max_constraint_residual, progress=progress
+    )
+    out = Path(out_dir) if out_dir is not None else None
+    error = None
+    wall0 = time.perf_counter()
+    try:
+        result = simulate(plant, controller, x0, options, supervisor=supervisor)
+        log, base = result.log, dict(result.metrics)
+    except SimulationError as err:
+        error = " ".join(str(err).split())
+        log = err.log
+        if log is None:
+            raise
+        from .sim import _basic_metrics
+
+        base = _basic_metrics(log, time.perf_counter() - wall0)
+        base["error"] = error
+    wall = time.perf_counter() - wall0
+    feas = _feasibility(exo, log, p.mu)
+    log.signals["feasible"] = feas["feasible"]
+    log.signals["min_normal_force"] = feas["min_normal_force"]
+    transitions = tuple(supervisor.transitions)
+    metrics = {**base, **walk_metrics(log, transitions, feas, human)}
+    metrics["wall_time_s"] = wall
+    jumps = controller.differentiator.jumps if controller.differentiator is not None else []
+    metrics["desired_jumps_rad"] = [[name, round(j, 9)] for name, j in jumps]
+    metrics["parameters"] = {
+        "pattern": {k: getattr(p.pattern, k) for k in p.pattern.__dataclass_fields__},
+        "translational_stiffness_N_per_m": p.translational_stiffness,
+        "rotational_stiffness_Nm_per_rad": p.rotational_stiffness,
+        "controller": p.controller,
+        "dt_s": p.dt,
+        "switch_tolerance_m": p.switch_tolerance,
+        "mu": p.mu,
+    }
+    metrics["human"] = {
+        "pelvis_drop_m": human.pelvis_drop,
+        "min_knee_flexion_rad": float(human.knee_flexion.min()),
+        "speed_m_per_s": p.pattern.speed,
+    }
+    if error is not None:
+        metrics["error"] = error
+    log.meta["walk"] = {"steps": p.steps, "transitions": [list(t) for t in transitions]}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        log.save_npz(out / "log.npz")
+        atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, default=_json_default))
+    return WalkResult(p, human, log, metrics, transitions, wall, error, out)
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    return str(o)

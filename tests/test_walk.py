@@ -1,0 +1,240 @@
+"""The continuous walk (exo_pin.walk, exo_pin.human.WalkingMotion, the walking supervisor).
+
+- the human's walking reference keeps its contact schedule: a flat foot level and fixed on
+  its footprint, heel and toe pivots about fixed points, the swing foot above the ground,
+  heel strike a geometric event, the phases in the gait order, the knees bent;
+- a one-step closed-loop walk under FARC+C2 completes the gait sequence's first step with no
+  invariant violated;
+- ``exo-pin walk``: exit codes, metrics.json keys, one-line errors for bad input.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from exo_pin import cli
+from exo_pin.exceptions import ParameterError
+from exo_pin.human import FLAT_FOOT, HEEL, SWING, TOE, WalkingMotion, WalkingPattern
+from exo_pin.model import ExoModel
+from exo_pin.phases import GAIT_SEQUENCE
+from exo_pin.walk import WalkParameters, run_walk
+
+FEET = (("l_sole", "l_heel", "l_toe"), ("r_sole", "r_heel", "r_toe"))
+
+
+@pytest.fixture(scope="module")
+def exo():
+    return ExoModel.from_urdf()
+
+
+@pytest.fixture(scope="module")
+def walk(exo):
+    return WalkingMotion.build(exo, WalkingPattern(steps=2))
+
+
+@pytest.fixture(scope="module")
+def frames(exo, walk):
+    """Poses (x, y, theta) of sole, heel and toe of both feet at every 5th grid sample."""
+    rows = np.arange(0, walk.n_samples, 5)
+    ids = [exo.frame_id(f) for foot in FEET for f in foot]
+    out = np.empty((rows.size, len(ids), 3))
+    for i, r in enumerate(rows):
+        pin.framesForwardKinematics(exo.model, exo.data, walk.q[r])
+        for j, fid in enumerate(ids):
+            M = exo.data.oMf[fid]
+            out[i, j] = (M.translation[0], M.translation[1], math.atan2(M.rotation[1, 0], M.rotation[0, 0]))
+    return rows, out.reshape(rows.size, 2, 3, 3)  # (sample, foot, sole/heel/toe, x/y/theta)
+
+
+def test_flat_feet_stay_level_on_their_footprints(walk, frames):
+    """While a foot is flat its sole frame (Pinocchio FK of the human's q) is level, on the
+    ground and on one of the footprints x = 2 n L (left) or (2 n - 1) L (right), to 1e-9."""
+    rows, P = frames
+    L = walk.pattern.step_length
+    for k in range(2):
+        flat = walk.foot_states[rows, k] == FLAT_FOOT
+        assert flat.sum() > 100, f"foot {k}: too few flat samples ({flat.sum()})"
+        sole = P[flat, k, 0]
+        assert np.abs(sole[:, 1]).max() < 1e-9, (
+            f"foot {k}: flat sole off the ground by {np.abs(sole[:, 1]).max():.2e} m"
+        )
+        assert np.abs(sole[:, 2]).max() < 1e-9, (
+            f"foot {k}: flat sole tilted by {np.abs(sole[:, 2]).max():.2e} rad"
+        )
+        n = (sole[:, 0] + (L if k == 1 else 0.0)) / (2 * L)
+        assert np.abs(n - np.round(n)).max() * 2 * L < 1e-9, f"foot {k}: a flat sole is off its footprint"
+
+
+def test_pivots_turn_about_fixed_heel_and_toe(walk, frames):
+    """In a heel pivot the heel point, in a toe pivot the toe point, stays on the ground at a
+    fixed x within each pivot (1e-9 m), while the foot angle changes (toe up at heel strike,
+    toe down at toe off)."""
+    rows, P = frames
+    for k in range(2):
+        for state, point, sign in ((HEEL, 1, 1.0), (TOE, 2, -1.0)):
+            mask = walk.foot_states[rows, k] == state
+            assert mask.any(), f"foot {k}: no samples in state {state}"
+            pts = P[mask, k, point]
+            assert np.abs(pts[:, 1]).max() < 1e-9, f"foot {k} state {state}: pivot point off the ground"
+            # split into separate pivots where the index jumps
+            idx = np.flatnonzero(mask)
+            for seg in np.split(np.arange(idx.size), np.flatnonzero(np.diff(idx) > 1) + 1):
+                assert np.ptp(pts[seg, 0]) < 1e-9, (
+                    f"foot {k} state {state}: pivot point slides {np.ptp(pts[seg, 0]):.2e} m"
+                )
+            theta = P[mask, k, 0, 2]
+            assert (sign * theta >= -1e-12).all() and (sign * theta).max() > 0.05, (
+                f"foot {k} state {state}: foot angle"
+            )
+
+
+def test_swing_foot_clears_the_ground(walk, frames):
+    """Heel and toe are never below the ground in swing (1e-12 m) and strictly above it after
+    the toe-off sample (where the toe still touches); its lowest point rises above 1.5 cm."""
+    rows, P = frames
+    for k in range(2):
+        swing = walk.foot_states[rows, k] == SWING
+        lowest = np.minimum(P[swing, k, 1, 1], P[swing, k, 2, 1])
+        assert lowest.min() > -1e-12, f"foot {k}: swing foot below the ground ({lowest.min():.3e} m)"
+        idx = np.flatnonzero(swing)
+        first = np.r_[True, np.diff(idx) > 1]  # the toe-off sample of each swing
+        assert lowest[~first].min() > 0.0, (
+            f"foot {k}: swing foot touches the ground ({lowest[~first].min():.3e} m)"
+        )
+        assert lowest.max() > 0.015, f"foot {k}: swing clearance only {lowest.max():.3f} m"
+
+
+def test_heel_strike_is_geometric_and_at_the_gait_timing(exo, walk):
+    """The first heel-pivot sample after a swing has its heel on the ground (1e-9 m) while the
+    sample before is above it; heel strikes happen at whole strides of the foot's clock and
+    toe offs at stance_fraction, as in the gait table."""
+    p = walk.pattern
+    T = p.stride_time
+    h = walk.spacing
+    for k, (_, heel, _) in enumerate(FEET):
+        s = walk.foot_states[:, k]
+        strikes = np.flatnonzero((s[1:] == HEEL) & (s[:-1] == SWING)) + 1
+        offs = np.flatnonzero((s[1:] == SWING) & (s[:-1] == TOE)) + 1
+        assert strikes.size >= 1 and offs.size >= 1, f"foot {k}: no heel strike or toe off"
+        for i in strikes:
+            y_at = exo.frame_pose(walk.q[i], heel).y
+            y_before = exo.frame_pose(walk.q[i - 1], heel).y
+            assert abs(y_at) < 1e-9 and y_before > 0.0, (
+                f"foot {k}: heel at strike {y_at:.2e} m, before {y_before:.2e} m"
+            )
+            sigma = p.start_fraction + i * h / T - (0.5 if k == 0 else 0.0)
+            assert abs(sigma - round(sigma)) < 2 * h / T, (
+                f"foot {k}: heel strike at stride fraction {sigma:.4f}"
+            )
+        for i in offs:
+            sigma = p.start_fraction + i * h / T - (0.5 if k == 0 else 0.0)
+            assert abs((sigma % 1.0) - p.stance_fraction) < 2 * h / T, (
+                f"foot {k}: toe off at {sigma % 1.0:.4f}"
+            )
+
+
+def test_phases_follow_the_gait_sequence(walk):
+    """The human's contact phases run LSP -> RHS -> DSP -> LTO -> RSP -> LHS -> DSP -> RTO -> LSP."""
+    names = [name for _, name in walk.schedule()]
+    expected = [GAIT_SEQUENCE[k % len(GAIT_SEQUENCE)].name for k in range(len(names))]
+    assert names == expected
+    assert names.count("RHS") + names.count("LHS") == walk.pattern.steps
+
+
+def test_knees_stay_bent_and_velocity_is_consistent(exo, walk):
+    """Both knees bend at least min_knee_flexion (left q2, right -q5); the flat foot's sole
+    velocity J v is zero (1e-6 m/s, central differences on the grid)."""
+    beta_min = walk.pattern.min_knee_flexion
+    assert walk.q[:, 4].min() >= beta_min - 1e-9 and (-walk.q[:, 7]).min() >= beta_min - 1e-9
+    assert abs(walk.knee_flexion.min() - beta_min) < 1e-4, "the pelvis was lowered more than needed"
+    for i in range(10, walk.n_samples - 10, 997):
+        for k, (sole, _, _) in enumerate(FEET):
+            if walk.foot_states[i, k] == FLAT_FOOT:
+                v = exo.planar_jacobian(walk.q[i], sole) @ walk.v[i]
+                assert np.abs(v).max() < 1e-6, f"sample {i}: flat {sole} moves at {v}"
+
+
+def test_walking_pattern_rejects_bad_values():
+    with pytest.raises(ParameterError, match=r"WalkingPattern.steps: expected an integer >= 1, got 0"):
+        WalkingPattern(steps=0)
+    with pytest.raises(ParameterError, match=r"WalkingPattern.step_length: expected a positive number"):
+        WalkingPattern(step_length=-0.3)
+    with pytest.raises(ParameterError, match=r"heel_fraction \+ flat_fraction must be < 1"):
+        WalkingPattern(heel_fraction=0.6, flat_fraction=0.5)
+
+
+# ----------------------------------------------------------------------------- closed loop
+@pytest.fixture(scope="module")
+def one_step(tmp_path_factory):
+    out = tmp_path_factory.mktemp("walk1")
+    return run_walk(WalkParameters().with_steps(1), out_dir=out, progress=False), out
+
+
+@pytest.mark.slow
+def test_one_step_walk_completes(one_step):
+    """One step under FARC+C2: LSP -> RHS -> DSP -> LTO -> RSP, no invariant violated, the
+    constraint residual at round-off, the back force bounded, files written."""
+    result, out = one_step
+    m = result.metrics
+    assert result.error is None, result.error
+    assert m["steps_completed"] == 1
+    assert m["phase_sequence"] == ["LSP", "RHS", "DSP", "LTO", "RSP"]
+    assert m["constraint_residual_max"] < 1e-9
+    assert max(m["force_max"]["back"][:2]) < 100.0, m["force_max"]["back"]
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["steps_completed"] == 1 and (out / "log.npz").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="known gap: the ground normal force turns negative for a few ms after heel strike and at "
+    "heel off (C2's allocation is not contact-aware; see docs/walk.md)",
+)
+def test_one_step_walk_keeps_the_feet_pushing(one_step):
+    """No sample with a negative normal ground force while a foot is on the ground."""
+    assert one_step[0].metrics["feasibility_violations"] == 0
+
+
+# ----------------------------------------------------------------------------- CLI
+@pytest.mark.slow
+def test_cli_walk_writes_metrics_and_figure(tmp_path, capsys):
+    out = tmp_path / "w"
+    code = cli.main(["walk", "--steps", "1", "--out", str(out), "--no-progress"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    m = json.loads((out / "metrics.json").read_text())
+    for key in (
+        "steps_completed",
+        "phase_sequence",
+        "force_rms",
+        "force_max",
+        "min_normal_force_N",
+        "feasibility_violations",
+        "constraint_residual_max",
+    ):
+        assert key in m, key
+    assert isinstance(m["steps_completed"], int) and len(m["force_rms"]["back"]) == 3
+    assert len(m["force_max"]["back"]) == 3 and isinstance(m["feasibility_violations"], int)
+    assert (out / "walk.png").is_file() and (out / "log.npz").is_file()
+    assert "steps 1/1" in captured.out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["walk", "--steps", "0"], "argument --steps: expected a whole number >= 1, got '0'"),
+        (["walk", "--steps", "two"], "argument --steps: expected a whole number >= 1, got 'two'"),
+        (["walk", "--cadence", "-5"], "argument --cadence: expected a positive number, got '-5'"),
+    ],
+)
+def test_cli_walk_bad_input_is_one_line_exit_2(argv, message, capsys):
+    code = cli.main(argv)
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1 and message in err and "Traceback" not in err, err
