@@ -348,7 +348,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="step length [m] (default 0.35)",
     )
     wlk.add_argument(
-        "--cadence", type=_positive_float, default=None, metavar="SPM", help="steps per minute (default 60)"
+        "--cadence", type=_positive_float, default=None, metavar="SPM", help="steps per minute (default 55)"
     )
     wlk.add_argument("--out", metavar="DIR", default=None, help="output folder (default: out/walk)")
     wlk.add_argument(

@@ -940,7 +940,7 @@ class WalkingPattern:
 
     steps: int = 6
     step_length: float = 0.35
-    cadence: float = 60.0
+    cadence: float = 55.0
     stance_fraction: float = 0.609
     heel_fraction: float = 0.4
     flat_fraction: float = 0.2
@@ -1096,17 +1096,28 @@ class WalkingMotion:
       and the other on its heel, so heel off is delayed to after the other foot is flat
       (inside the clinical double support; heel strike and toe off keep the gait's timings).
     - Foot rotation in the pivots: the clinical foot is at +19 deg at heel strike and -73 deg
-      at toe off; in the ~30 ms pivots of the double support that would need ~10 rad/s of
-      ankle rate, beyond the cylinders (about 7 rad/s at full valve opening), so both
-      angles are parameters (default 0.15 rad).
+      at toe off; at Winter's cadence the pivots inside the 108 ms double support last about
+      40 ms, and turning the foot that far would need ~10 rad/s of ankle rate, beyond the
+      cylinders (about 7 rad/s at full valve opening). Both angles are parameters (default
+      0.1 rad).
     - Knee: the clinical knee is straight at heel strike (it dips to -0.9 deg in our mapping);
-      the pelvis is lowered so the knee never bends less than ``min_knee_flexion``.
-    - Swing: the clinical swing (60 deg knee flexion) is scaled by ``swing_scale`` to keep
-      the joint rates within the cylinders'; the swing foot starts and ends at rest, so the
-      human's velocity is continuous at toe off and heel strike.
+      the pelvis is lowered so the knee never bends less than ``min_knee_flexion`` (default
+      20 deg: a straight knee is a closure singularity in double support, and the knee rate
+      for a given change of leg length grows as 1 / sin(beta / 2)).
+    - Swing: the clinical swing foot (carried from the clinical pelvis height, 60 deg of knee
+      flexion) has its excursion from the straight footprint-to-footprint path scaled by
+      ``swing_scale`` and gets ``swing_lift`` of extra height: with our long foot (toe 0.21 m
+      ahead of the ankle) the clinical mid-swing foot angle (-27 deg) would put the toe
+      3 cm into the ground. Its lowest point still clears the ground by about 2 cm. The
+      swing foot starts and ends at rest, so the human's velocity is continuous.
     - Pelvis: constant forward speed and an upright trunk (the gait table has no pelvis data).
-    - Step length and cadence are parameters; the clinical angles are evaluated on the same
-      stride clock, so a slower cadence slows the whole gait.
+    - Cadence and step length: the defaults (55 steps/min, 0.35 m: 0.32 m/s) are an
+      exoskeleton's pace, not Winter's (121 steps/min, 0.71 m, 1.43 m/s). The exoskeleton
+      under FARC+C2 lags the wearer by about 10 ms, and at higher cadences the lag's jump at
+      each heel strike and foot flat grows until a chamber pressure leaves its range (measured:
+      80 steps/min fails at the first heel off, 60 steps/min at the sixth step's double
+      support, 55 completes). The clinical angles are evaluated on the same stride clock,
+      so a slower cadence slows the whole gait.
 
     Attributes:
         pattern: the :class:`WalkingPattern`.

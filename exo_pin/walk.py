@@ -99,6 +99,8 @@ class WalkParameters:
         switch_tolerance: height [m] at which a free heel or toe switch closes.
         mu: friction coefficient of the feasibility report [-].
         max_constraint_residual: constraint drift [m, rad] that stops the run.
+        blend_time: how long the desired motion takes to absorb the jump of FARC's invkine
+            at a phase switch [s] (:class:`BumplessDifferentiator`).
     """
 
     pattern: WalkingPattern = field(default_factory=WalkingPattern)
@@ -109,6 +111,7 @@ class WalkParameters:
     switch_tolerance: float = 1e-4
     mu: float = 0.8
     max_constraint_residual: float = 1e-6
+    blend_time: float = 0.1
 
     def __post_init__(self):
         if not isinstance(self.pattern, WalkingPattern):
@@ -120,6 +123,7 @@ class WalkParameters:
             "switch_tolerance",
             "mu",
             "max_constraint_residual",
+            "blend_time",
         ):
             object.__setattr__(self, name, _validate.positive(f"WalkParameters.{name}", getattr(self, name)))
         from .control.presets import CONTROLLER_NAMES
@@ -228,15 +232,16 @@ class BumplessDifferentiator:
 class _WalkController:
     """A cascade controller whose FARC differentiator is made bumpless (see the module docstring)."""
 
-    def __init__(self, cascade):
+    def __init__(self, cascade, blend_time: float = 0.1):
         self.cascade = cascade
+        self.blend_time = blend_time
         self.name = cascade.name
         self.differentiator: BumplessDifferentiator | None = None
 
     def reset(self, context) -> None:
         self.cascade.reset(context)
         high = self.cascade.high
-        self.differentiator = BumplessDifferentiator(high.filter, high)
+        self.differentiator = BumplessDifferentiator(high.filter, high, self.blend_time)
         high.filter = self.differentiator
 
     def step(self, t, measurement):
@@ -353,7 +358,7 @@ def run_walk(
     h0 = human.at(0.0)
     x0 = static_initial_state(plant, np.array(h0.q), np.array(h0.v))
     controller = _WalkController(
-        build_controller(p.controller, interface=interface, gains=walk_gain_overrides())
+        build_controller(p.controller, interface=interface, gains=walk_gain_overrides()), p.blend_time
     )
     supervisor = FootSwitchSupervisor(
         tolerance=p.switch_tolerance, human=human, sequence=GAIT_SEQUENCE, max_skip=1
@@ -394,6 +399,7 @@ def run_walk(
         "dt_s": p.dt,
         "switch_tolerance_m": p.switch_tolerance,
         "mu": p.mu,
+        "blend_time_s": p.blend_time,
     }
     metrics["human"] = {
         "pelvis_drop_m": human.pelvis_drop,

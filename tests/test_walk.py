@@ -203,9 +203,10 @@ def test_one_step_walk_keeps_the_feet_pushing(one_step):
 
 # ----------------------------------------------------------------------------- CLI
 @pytest.mark.slow
-def test_cli_walk_writes_metrics_and_figure(tmp_path, capsys):
+def test_cli_walk_writes_metrics_figure_and_page(tmp_path, capsys):
     out = tmp_path / "w"
-    code = cli.main(["walk", "--steps", "1", "--out", str(out), "--no-progress"])
+    page = tmp_path / "walk.html"
+    code = cli.main(["walk", "--steps", "1", "--out", str(out), "--html", str(page), "--no-progress"])
     captured = capsys.readouterr()
     assert code == 0, captured.err
     m = json.loads((out / "metrics.json").read_text())
@@ -223,6 +224,8 @@ def test_cli_walk_writes_metrics_and_figure(tmp_path, capsys):
     assert len(m["force_max"]["back"]) == 3 and isinstance(m["feasibility_violations"], int)
     assert (out / "walk.png").is_file() and (out / "log.npz").is_file()
     assert "steps 1/1" in captured.out
+    text = page.read_text()
+    assert "<title>exo_pin walk: 1 steps, FARC+C2</title>" in text and len(text) > 5e5, len(text)
 
 
 @pytest.mark.parametrize(
