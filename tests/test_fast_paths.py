@@ -441,3 +441,52 @@ def test_fused_c2_tick_raises_the_reference_error(exo, hyd, humans):
         errors.append((type(info.value), str(info.value)))
     assert errors[0] == errors[1]
     assert "allocate_square" in errors[0][1]
+
+
+def test_farc_fast_path_honours_a_wrapped_differentiator(exo, hyd, humans):
+    """A filter that wraps FARC's StateVariableFilter (as exo_pin.walk's BumplessDifferentiator
+    does, delegating its attributes) must see every update: the compiled update, which runs its
+    own copy of the filter, may not bypass it. Regression: the walk's heel strike jumps went
+    unblended and the allocation QP became infeasible at 0.43 s."""
+    human = humans["LSP"]
+    h0 = human.at(0.0)
+    plant = sim.Plant(exo, hyd, human.phase, human=human)
+    x0 = sim.static_initial_state(plant, np.array(h0.q), np.array(h0.v))
+    from exo_pin.control.presets import build_controller
+
+    class Counting:
+        def __init__(self, inner):
+            self.inner, self.calls = inner, 0
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+        def update(self, x):
+            self.calls += 1
+            return self.inner.update(x)
+
+    class Wrapped:
+        def __init__(self, cascade):
+            self.cascade, self.counter = cascade, None
+
+        def reset(self, context):
+            self.cascade.reset(context)
+            self.counter = Counting(self.cascade.high.filter)
+            self.cascade.high.filter = self.counter
+
+        def step(self, t, m):
+            return self.cascade.step(t, m)
+
+        def signals(self):
+            return self.cascade.signals()
+
+        def __getattr__(self, name):
+            return getattr(self.cascade, name)
+
+    ctrl = Wrapped(build_controller("FARC+C2"))
+    sim.simulate(plant, ctrl, x0, sim.SimulationOptions(duration=0.002, progress=False))
+    ticks = round(0.002 / 1e-4)  # the default controller period
+    assert ctrl.counter is not None and ctrl.counter.calls >= ticks, (
+        f"the wrapped differentiator saw {ctrl.counter.calls if ctrl.counter else 0} updates in "
+        f"{ticks} controller ticks: the compiled FARC update bypassed it"
+    )

@@ -205,7 +205,9 @@ class ForceIntentInference:
     def desired(self, t: float, m: Measurement) -> DesiredMotion:
         if m.phase is not self.phase:
             self._enter_phase(m.phase, m)
-        if self._spec is not None:
+        # The compiled update runs its own copy of the StateVariableFilter: only when the filter
+        # is that class (a wrapper, e.g. exo_pin.walk's BumplessDifferentiator, must see update()).
+        if self._spec is not None and type(self.filter) is StateVariableFilter:
             return self._desired_fast(m)
         rows, dt = self.rows, self.dt
         F = m.F_hm[rows]
