@@ -329,11 +329,50 @@ def paper_scenarios(
     return out
 
 
+#: A worker's models and human motions, kept from run to run (every Set of a phase walks the
+#: same human motion: building it, closure at every 1 ms sample, is most of a run's set-up).
+_WORKER_CACHE: dict[Any, Any] = {}
+
+
+def _worker_models(scenario: Scenario):
+    """(exo, hydraulics, motion) for a run in this process, built once per process and motion."""
+    from .hydraulics import HydraulicParameters
+    from .model import ExoModel
+
+    cache = _WORKER_CACHE
+    if "exo" not in cache:
+        cache["exo"] = ExoModel.from_urdf()
+        cache["hydraulics"] = HydraulicParameters.from_toml()
+    exo = cache["exo"]
+    key = (
+        "motion",
+        scenario.phase,
+        scenario.duration_s,
+        scenario.dt_s,
+        repr(scenario.human.stance_targets(scenario.phase)),
+    )
+    if key not in cache:
+        cache[key] = build_human_motion(scenario, exo)
+    return exo, cache["hydraulics"], cache[key]
+
+
 def _reproduce_worker(scenario: Scenario, controller: str, log_path: Path) -> RunRecord:
-    """One run in a pool worker: builds its own models; every error is recorded, never raised."""
+    """One run in a pool worker: the process's models and motions are reused from run to run
+    (:func:`_worker_models`); every error is recorded, never raised."""
     t0 = time.perf_counter()
     try:
-        rec = run_controller(scenario, controller, log_path=log_path, progress=False)
+        exo, hydraulics, motion = _worker_models(scenario)
+        models_time = time.perf_counter() - t0
+        rec = run_controller(
+            scenario,
+            controller,
+            exo=exo,
+            hydraulics=hydraulics,
+            motion=motion,
+            log_path=log_path,
+            progress=False,
+        )
+        rec.setup_time_s += models_time  # building the models and motion is set-up too
     except Exception as err:  # bad input or a bug: record it, the other runs go on
         return RunRecord(
             scenario=scenario.name,

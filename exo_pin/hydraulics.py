@@ -599,6 +599,9 @@ def moment_arm(params: HydraulicParameters, q_joints: np.ndarray) -> np.ndarray:
     if type(q) is np.ndarray and q.shape == (_N,) and q.dtype == np.float64:
         from ._kernels.plant import moment_arms
 
+        if not q.flags.writeable:  # a read-only array is another numba type: compile once
+            q = q.copy()
+
         p = params
         out = np.empty(_N)
         moment_arms(p.pivot_angle_offset, p.direction_sign, p._ab2, p._2ab, p._sab, q, out)

@@ -170,6 +170,7 @@ class AdaptiveRobustLowLevel:
         self._P_Ld_prev = None
         self._allocator = _make_allocator(self.exo, phase, self.params, g.allocation)
         self._tick = _fused_tick_spec(self.exo, phase, self.params, g, self.dt) if self.fast else None
+        self._desired_buffer = np.empty((3, 9))
 
     # ------------------------------------------------------------------ per sample
     def command(self, t: float, m: Measurement, desired: DesiredMotion) -> np.ndarray:
@@ -189,8 +190,14 @@ class AdaptiveRobustLowLevel:
         d3, d4 = self.delta3, self.delta4
         v = m.v
         prev = self._P_Ld_prev
+        q_d, v_d, a_d = desired.q, desired.v, desired.a
+        if not (q_d.flags.writeable and v_d.flags.writeable and a_d.flags.writeable):
+            # a read-only array is another numba type: one compiled c2_tick for every caller
+            buf = self._desired_buffer
+            buf[0], buf[1], buf[2] = q_d, v_d, a_d
+            q_d, v_d, a_d = buf[0], buf[1], buf[2]
         status = _ka.c2_tick(
-            *head, m.q, self._v_hat, m.P1, m.P2, m.F_hm, desired.q, desired.v, desired.a, self.y, self.w,
+            *head, m.q, self._v_hat, m.P1, m.P2, m.F_hm, q_d, v_d, a_d, self.y, self.w,
             self._v_hat if v is None else v, v is not None, d3.theta, d3.gains, d3.lower, d3.upper,
             d4.theta, d4.gains, d4.lower, d4.upper, out[:6] if prev is None else prev, prev is not None, out,
         )  # fmt: skip
