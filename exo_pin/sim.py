@@ -534,6 +534,22 @@ class Plant:
             self._planar_outputs(x, K[0], aux0, Hh[0].copy(), outputs)
         return True
 
+    def _target_matrices(self, c1: int, unused: np.ndarray):
+        """(T0, T1): the 4x4 placements of the phase's first and second contact targets as
+        given now (SE3 objects are mutable: no caching); ``unused`` for T1 when the phase has
+        one contact (c1 < 0). None when the targets are missing or not SE3 (the plain path
+        then raises its error)."""
+        targets = self.contact_targets
+        if targets is None:
+            return None
+        contacts = self.phase.contacts
+        try:
+            T0 = targets[contacts[0].frame].homogeneous
+            T1 = targets[contacts[1].frame].homogeneous if c1 >= 0 else unused
+        except (KeyError, AttributeError, TypeError):
+            return None
+        return T0, T1
+
     def _sim_step(self, t: float, t_next: float, x: np.ndarray, u: np.ndarray, dt: float, outputs):
         """simulate's plant step in one compiled call (exo_pin._kernels.plant.planar_sim_step).
 
@@ -563,15 +579,10 @@ class Plant:
         x, u = fx
         consts, Hh, no_grid, d44, c0, c1 = sim_args
         if c0 >= 0:
-            targets = self.contact_targets
-            if targets is None:
+            Ts = self._target_matrices(c1, d44)
+            if Ts is None:
                 return None
-            contacts = self.phase.contacts
-            try:  # the targets as given now (SE3 objects are mutable: no caching)
-                T0 = targets[contacts[0].frame].homogeneous
-                T1 = targets[contacts[1].frame].homogeneous if c1 >= 0 else d44
-            except (KeyError, AttributeError, TypeError):
-                return None
+            T0, T1 = Ts
         else:
             T0 = T1 = d44
         human = self.human
@@ -770,15 +781,10 @@ class Plant:
         model, data, _, _, c0, c1, _, _, si, _, _, d69, d44, _ = c["ev"]
         if c0 < 0:
             return 0.0, 0.0
-        targets = self.contact_targets
-        if targets is None:
+        Ts = self._target_matrices(c1, d44)
+        if Ts is None:
             return None
-        contacts = self.phase.contacts
-        try:  # the targets as given now (SE3 objects are mutable: no caching)
-            T0 = targets[contacts[0].frame].homogeneous
-            T1 = targets[contacts[1].frame].homogeneous if c1 >= 0 else d44
-        except (KeyError, AttributeError, TypeError):
-            return None
+        T0, T1 = Ts
         q = x[0:9]
         pl = c["planar"]
         if pl is not None:
