@@ -170,8 +170,10 @@ def _cmd_walk(args: argparse.Namespace) -> int:
     back_max = ", ".join(f"{x:.1f}" for x in m["force_max"]["back"])
     print(
         f"steps {m['steps_completed']}/{params.steps}; back force RMS [{back_rms}] max [{back_max}] N, N, N m; "
-        f"min normal force {m['min_normal_force_N']:.1f} N; feasibility violations "
-        f"{m['feasibility_violations']}; constraint residual max {m['constraint_residual_max']:.1e}"
+        f"min normal force {m['min_normal_force_N']:.1f} N; feasibility violations (negative normal "
+        f"force) {m['feasibility_violations']}; friction violations {m['friction_violations']}, centre of "
+        f"pressure outside the foot {m['cop_violations']} of {m['samples_on_ground']} samples; "
+        f"constraint residual max {m['constraint_residual_max']:.1e}"
     )
     print("wrote " + ", ".join(written))
     if args.viz:

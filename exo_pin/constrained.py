@@ -48,6 +48,7 @@ __all__ = [
     "ReducedModel",
     "constraint_kinematics",
     "contact_feasibility",
+    "contact_force_map",
     "contact_targets",
     "forward_dynamics",
     "impact_map",
@@ -279,6 +280,56 @@ def forward_dynamics(robot: RigidBodyModel, phase: Phase, q, v, tau, F_hm=None) 
     M = pin.crba(model, data, q)
     qdd, lam = _solve_kkt(M, kin.J, rhs, kin.gamma, q)
     return _result(robot, phase, idx, q, qdd, lam)
+
+
+def contact_force_map(robot: RigidBodyModel, phase: Phase, q, v, F_hm=None) -> tuple[np.ndarray, np.ndarray]:
+    """The ground wrenches as an affine function of the actuator torques at a state.
+
+    From the KKT system of :func:`forward_dynamics`,
+    ``lambda = (J M^-1 J^T)^-1 (-gamma - J M^-1 (B_a tau + J_hm^T F_hm - C q' - G))``, so at a
+    given (q, v, F_hm) ``lambda(tau) = lambda_0 + Lambda tau`` exactly. Torque allocation uses it
+    to keep the contacts feasible (:class:`exo_pin.control.allocation.ContactAwareAllocator`).
+
+    Args:
+        robot, phase: the model and the phase (its locked rows).
+        q: configuration, shape (nq,). v: velocity, shape (nv,).
+        F_hm: interaction wrenches (as in :func:`forward_dynamics`), or None.
+    Returns:
+        ``(lambda_0, Lambda)``: lambda_0 [N, N m] shape (m,) (the wrenches at tau = 0) and
+        Lambda shape (m, nu), rows in the order of :attr:`ForwardDynamics.contact_forces`.
+        Leaves ``robot.data`` at q (frame placements updated).
+    """
+    model, data = robot.model, robot.data
+    q = _validate.vector("q", q, model.nq)
+    v = _validate.vector("v", v, model.nv)
+    idx = _index(robot, phase)
+    nu = robot.B_a.shape[1]
+    if idx.m == 0:
+        return np.zeros(0), np.zeros((0, nu))
+    F = _stack_interaction(robot, idx, F_hm)
+    kin = _kinematics(robot, idx, q, v, with_jdot=False)
+    rhs = -pin.nonLinearEffects(model, data, q, v)
+    if F is not None:
+        rhs += _interaction_jacobian(robot, idx).T @ F
+    M = pin.crba(model, data, q)
+    try:
+        L = np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        raise SingularConstraintError(
+            f"mass matrix not positive definite at q={np.round(q, 6).tolist()}", q
+        ) from None
+    J = kin.J
+    X = _cho_solve(L, np.column_stack((J.T, rhs, robot.B_a)))  # M^-1 [J^T, rhs, B_a]
+    m = idx.m
+    A = J @ X[:, :m]
+    b = np.column_stack((-kin.gamma - J @ X[:, m], -(J @ X[:, m + 1 :])))
+    try:
+        sol = np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        raise SingularConstraintError(
+            f"constraint Jacobian rank deficient at q={np.round(q, 6).tolist()}", q
+        ) from None
+    return sol[:, 0], sol[:, 1:]
 
 
 def _solve_kkt(M, J, rhs, gamma, q):

@@ -21,6 +21,7 @@ from .exceptions import ParameterError, UnknownNameError
 __all__ = [
     "ALL_PHASES",
     "DSP",
+    "DSP_RIGHT_JOINTS",
     "FLAT",
     "GAIT_SEQUENCE",
     "LHS",
@@ -30,6 +31,7 @@ __all__ = [
     "RHS",
     "RSP",
     "RTO",
+    "WALKING_SEQUENCE",
     "Contact",
     "InteractionComponents",
     "Phase",
@@ -203,10 +205,25 @@ RTO = Phase(
     (True, True, False, True),
 )
 
+#: Double support with the right-leg joints q4..q6 independent: the walk's DSP after a left
+#: heel strike, so that the independent coordinates stay the trailing (stance) leg's, as in
+#: the heel strike before it (LHS: q3..q6) and as DSP's q1..q3 after a right heel strike
+#: (RHS: q1..q4). Same contacts, controlled components and name as DSP.
+DSP_RIGHT_JOINTS = Phase(
+    "DSP",
+    "double support, right leg's joints independent",
+    (_L_SOLE, _R_SOLE),
+    _joints(4, 6),
+    (_BACK,),
+    (True, True, True, True),
+)
+
 #: The seven phases of DESIGN.md section 4.
 ALL_PHASES: tuple[Phase, ...] = (LSP, RHS, DSP, LTO, RSP, LHS, RTO)
 #: One stride: LSP -> RHS -> DSP -> LTO -> RSP -> LHS -> DSP -> RTO (then LSP again).
 GAIT_SEQUENCE: tuple[Phase, ...] = (LSP, RHS, DSP, LTO, RSP, LHS, DSP, RTO)
+#: The walk's stride: GAIT_SEQUENCE with the trailing leg's joints independent in double support.
+WALKING_SEQUENCE: tuple[Phase, ...] = (LSP, RHS, DSP, LTO, RSP, LHS, DSP_RIGHT_JOINTS, RTO)
 
 
 def phase_by_name(name: str, phases: Sequence[Phase] = ALL_PHASES) -> Phase:

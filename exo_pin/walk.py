@@ -14,12 +14,21 @@ LSP -> RHS -> DSP -> LTO -> RSP -> LHS -> DSP -> RTO -> ... :
   wearer's heel / toe leaves it (from the human's motion). On each switch the simulator locks
   the new contacts where they are, applies the plastic impact map and closes the state
   (:meth:`exo_pin.sim.Plant.switch_phase`); the controllers switch bumplessly;
-- C2 uses its single-support gains in every phase (:func:`walk_gain_overrides`);
+- the supervisor follows :data:`exo_pin.phases.WALKING_SEQUENCE`, the gait sequence with the
+  trailing leg's joints independent in each double support (``DSP_RIGHT_JOINTS``, q4..q6,
+  after a left heel strike; DSP's q1..q3 after a right one), so that C2's independent
+  coordinates -- observer, z2, z3 -- stay the stance leg's through heel strike, foot flat and
+  double support instead of jumping to the leg that has just landed;
+- C2 uses its single-support gains in every phase, contact-aware allocation (the predicted
+  normal ground forces stay >= 30 N) and the impact-aware observer reset
+  (:func:`walk_gain_overrides`);
 - after the run, the contact feasibility report
   (:func:`exo_pin.constrained.contact_feasibility`: normal force >= 0, friction within mu,
   centre of pressure within the foot) is computed at every logged control step from the
-  logged state, torques and interaction wrench, and stored in the log
-  (``feasible``, ``min_normal_force``) and the metrics.
+  logged state, torques and interaction wrench, and stored in the log (``min_normal_force``,
+  ``normal_ok``, ``friction_ok``, ``cop_ok``) and the metrics (``feasibility_violations``
+  counts the samples with a negative normal force; friction and centre of pressure are
+  counted apart, see :func:`walk_metrics`).
 
 Bumpless differentiator. FARC's invkine (Eq. 37) enforces every locked contact at its
 pose, so when a heel or a toe locks, the dependent coordinates of q_m jump by the inner loop's
@@ -53,9 +62,10 @@ from .human import WalkingMotion, WalkingPattern
 from .hydraulics import HydraulicParameters
 from .interface import InterfaceParameters
 from .model import ExoModel
-from .phases import GAIT_SEQUENCE, phase_by_name
+from .phases import WALKING_SEQUENCE, phase_by_name
 
 __all__ = [
+    "NORMAL_FORCE_MARGIN",
     "BumplessDifferentiator",
     "WalkParameters",
     "WalkResult",
@@ -67,21 +77,41 @@ __all__ = [
 _SINGLE_SUPPORT = ("LSP", "RSP")
 
 
-def walk_gain_overrides() -> dict:
-    """The walk's override of :data:`exo_pin.control.presets.GAINS`: C2 runs its single-support
-    set (the paper's LSP gains, K2 = 40, K3 = 100, K4 = 100) in double support too.
+#: The contact-aware allocation's margin on the predicted normal ground forces [N].
+NORMAL_FORCE_MARGIN = 30.0
 
-    Why: with the paper's double-support set (K2 = 320, K3 = K4 = 800) and the ratio-rule
-    allocation, entering DSP from RHS (foot flat) ends in a pressure fault within 1 ms
-    (measured: left-ankle P1 > 7.5 MPa at the first foot flat) -- the ratio rule asks for an
-    instant load split (P_Ld from ~300 N to ~7900 N, beyond the cylinder bounds) and K4 = 800
-    drives the valves to saturation. The Sets start in DSP with matched pressures and never
-    meet that step. FARC's gains are unchanged.
+
+def walk_gain_overrides(normal_force_margin: float | None = NORMAL_FORCE_MARGIN) -> dict:
+    """The walk's override of :data:`exo_pin.control.presets.GAINS`: C2 runs its single-support
+    set (the paper's LSP gains, K2 = 40, K3 = 100, K4 = 100) in every phase, with
+    contact-aware allocation and the impact-aware observer reset.
+
+    - Single-support gains in double support. With the paper's double-support set (K2 = 320,
+      K3 = K4 = 800) and the ratio-rule allocation, entering DSP from RHS (foot flat) ends in
+      a pressure fault within 1 ms (measured: left-ankle P1 > 7.5 MPa at the first foot flat)
+      -- the ratio rule asks for an instant load split (P_Ld from ~300 N to ~7900 N, beyond the
+      cylinder bounds) and K4 = 800 drives the valves to saturation. The Sets start in DSP with
+      matched pressures and never meet that step.
+    - ``contact=ContactAllocation(normal_margin=normal_force_margin)``: in heel strike, double
+      support and toe off the allocation QP keeps every contact's predicted normal ground force
+      >= the margin (default 30 N; the ratio rule stays the objective in double support).
+      Without it (``normal_force_margin=None``: the plain allocation, the ratio rule in DSP)
+      the feet pull on the ground at heel off (down to -490 N).
+    - ``impact_observer=True``: at a heel strike or foot flat C2's velocity estimate goes
+      through the plastic impact map the plant applies to the true velocity. Without it the
+      observer starts the new phase with the pre-impact velocity, the load-force feedforward
+      ``beta q_v x'`` is wrong for ~25 ms and the actual load forces leave the allocated ones
+      (the locked heel was pulled with up to -60 N for ~6 ms after each heel strike).
+
+    FARC's gains are unchanged. Friction rows (``ContactAllocation(mu=...)``) are not used:
+    they make the QP infeasible in double support and the normal rows are then dropped too.
     """
+    from .control.allocation import ContactAllocation
     from .control.arc import ARCGains
 
-    lsp = ARCGains.paper("LSP")
-    return {"C2": {"DSP": lsp, "default": lsp}}
+    contact = None if normal_force_margin is None else ContactAllocation(normal_margin=normal_force_margin)
+    gains = replace(ARCGains.paper("LSP"), contact=contact, impact_observer=True)
+    return {"C2": {"DSP": gains, "default": gains}}
 
 
 @dataclass(frozen=True)
@@ -101,6 +131,8 @@ class WalkParameters:
         max_constraint_residual: constraint drift [m, rad] that stops the run.
         blend_time: how long the desired motion takes to absorb the jump of FARC's invkine
             at a phase switch [s] (:class:`BumplessDifferentiator`).
+        normal_force_margin: C2's contact-aware allocation keeps the predicted normal ground
+            forces >= this [N] (:func:`walk_gain_overrides`); None: the plain allocation.
     """
 
     pattern: WalkingPattern = field(default_factory=WalkingPattern)
@@ -112,6 +144,7 @@ class WalkParameters:
     mu: float = 0.8
     max_constraint_residual: float = 1e-6
     blend_time: float = 0.1
+    normal_force_margin: float | None = NORMAL_FORCE_MARGIN
 
     def __post_init__(self):
         if not isinstance(self.pattern, WalkingPattern):
@@ -126,6 +159,9 @@ class WalkParameters:
             "blend_time",
         ):
             object.__setattr__(self, name, _validate.positive(f"WalkParameters.{name}", getattr(self, name)))
+        if self.normal_force_margin is not None:
+            margin = _validate.positive("WalkParameters.normal_force_margin", self.normal_force_margin)
+            object.__setattr__(self, "normal_force_margin", margin)
         from .control.presets import CONTROLLER_NAMES
 
         farc = tuple(c for c in CONTROLLER_NAMES if c.startswith("FARC"))
@@ -251,15 +287,20 @@ class _WalkController:
         return self.cascade.signals()
 
 
-def _feasibility(exo: ExoModel, log, mu: float) -> dict[str, np.ndarray]:
-    """Feasibility of the ground wrenches at every logged sample: ``feasible`` (bool),
-    ``min_normal_force`` [N] (inf with no contact), and counts per condition."""
+def _feasibility(exo: ExoModel, log, mu: float) -> dict:
+    """The contact feasibility report (:func:`exo_pin.constrained.contact_feasibility`) at every
+    logged sample with a foot on the ground.
+
+    Returns ``min_normal_force`` [N] (n,) (inf with no contact), the per-sample conditions
+    ``normal_ok`` (every normal force >= 0), ``friction_ok`` and ``cop_ok`` (n,) bool (True
+    where they cannot be checked: no contact, or a contact already pulling), and the first
+    five violations of any kind as text.
+    """
     n = log.n
     q, v, tau, F = log["q"], log["v"], log["tau"], log["F_hm"]
     phases = log["phase"]
-    feasible = np.ones(n, dtype=bool)
     normal = np.full(n, math.inf)
-    kinds = {"normal": 0, "friction": 0, "cop": 0}
+    ok = {kind: np.ones(n, dtype=bool) for kind in ("normal", "friction", "cop")}
     first: list[str] = []
     cache = {}
     for k in range(n):
@@ -271,14 +312,18 @@ def _feasibility(exo: ExoModel, log, mu: float) -> dict[str, np.ndarray]:
         rep = constrained.contact_feasibility(exo, phase, q[k], fd, mu=mu)
         normal[k] = rep.min_normal_force
         if rep.violations:
-            feasible[k] = False
-            for c in rep.contacts:
-                kinds["normal"] += not c.ok_normal
-                kinds["friction"] += c.ok_normal and not c.ok_friction
-                kinds["cop"] += c.ok_normal and not c.ok_cop
+            ok["normal"][k] = all(c.ok_normal for c in rep.contacts)
+            ok["friction"][k] = all(c.ok_friction or not c.ok_normal for c in rep.contacts)
+            ok["cop"][k] = all(c.ok_cop or not c.ok_normal for c in rep.contacts)
             if len(first) < 5:
                 first.append(f"t={log['t'][k]:.4f} s {name}: " + "; ".join(rep.violations))
-    return {"feasible": feasible, "min_normal_force": normal, "kinds": kinds, "first": first}
+    return {
+        "min_normal_force": normal,
+        "normal_ok": ok["normal"],
+        "friction_ok": ok["friction"],
+        "cop_ok": ok["cop"],
+        "first": first,
+    }
 
 
 def walk_metrics(log, transitions, feasibility: dict, human: WalkingMotion) -> dict:
@@ -286,8 +331,13 @@ def walk_metrics(log, transitions, feasibility: dict, human: WalkingMotion) -> d
 
     Returns a JSON-ready dict with ``steps_completed`` (int), ``phase_sequence`` ([str]),
     ``force_rms`` / ``force_max`` (``{"back": [Fx, Fy, Tz]}`` and the cuffs) [N, N, N m],
-    ``min_normal_force_N`` [N], ``feasibility_violations`` (samples with any violation),
-    ``feasibility_violations_by_kind``, ``constraint_residual_max`` [m, rad].
+    ``min_normal_force_N`` [N], ``feasibility_violations`` (samples where a foot on the ground
+    has a negative normal force: the ground would have to pull), ``friction_violations``
+    (samples where a pushing contact's friction ratio exceeds mu), ``cop_violations`` (samples
+    where a pushing flat foot's centre of pressure is outside the foot; the plant is the
+    exoskeleton alone, without the wearer's weight, so this one is not held: docs/walk.md),
+    ``feasibility_first_violations`` (the first five of any kind), ``constraint_residual_max``
+    [m, rad].
     """
     sequence = [log.meta.get("initial_phase", "LSP")] + [name for _, name in transitions]
     steps = sum(1 for name in sequence[1:] if name in _SINGLE_SUPPORT)
@@ -307,8 +357,10 @@ def walk_metrics(log, transitions, feasibility: dict, human: WalkingMotion) -> d
             f: peak[3 * k : 3 * k + 3].tolist() for k, f in enumerate(("back", "l_cuff", "r_cuff"))
         },
         "min_normal_force_N": float(normal[on_ground].min()) if on_ground.any() else math.nan,
-        "feasibility_violations": int((~feasibility["feasible"]).sum()),
-        "feasibility_violations_by_kind": dict(feasibility["kinds"]),
+        "feasibility_violations": int((~feasibility["normal_ok"]).sum()),
+        "friction_violations": int((~feasibility["friction_ok"]).sum()),
+        "cop_violations": int((~feasibility["cop_ok"]).sum()),
+        "samples_on_ground": int(on_ground.sum()),
         "feasibility_first_violations": list(feasibility["first"]),
         "constraint_residual_max": float(np.nanmax(log["constraint_residual"])) if log.n else 0.0,
     }
@@ -358,10 +410,11 @@ def run_walk(
     h0 = human.at(0.0)
     x0 = static_initial_state(plant, np.array(h0.q), np.array(h0.v))
     controller = _WalkController(
-        build_controller(p.controller, interface=interface, gains=walk_gain_overrides()), p.blend_time
+        build_controller(p.controller, interface=interface, gains=walk_gain_overrides(p.normal_force_margin)),
+        p.blend_time,
     )
     supervisor = FootSwitchSupervisor(
-        tolerance=p.switch_tolerance, human=human, sequence=GAIT_SEQUENCE, max_skip=1
+        tolerance=p.switch_tolerance, human=human, sequence=WALKING_SEQUENCE, max_skip=1
     )
     duration = math.floor(human.t_end / p.dt) * p.dt
     options = SimulationOptions(
@@ -384,13 +437,14 @@ def run_walk(
         base["error"] = error
     wall = time.perf_counter() - wall0
     feas = _feasibility(exo, log, p.mu)
-    log.signals["feasible"] = feas["feasible"]
-    log.signals["min_normal_force"] = feas["min_normal_force"]
+    for name in ("min_normal_force", "normal_ok", "friction_ok", "cop_ok"):
+        log.signals[name] = feas[name]
     transitions = tuple(supervisor.transitions)
     metrics = {**base, **walk_metrics(log, transitions, feas, human)}
     metrics["wall_time_s"] = wall
     jumps = controller.differentiator.jumps if controller.differentiator is not None else []
     metrics["desired_jumps_rad"] = [[name, round(j, 9)] for name, j in jumps]
+    metrics["allocation_contact_fallbacks"] = getattr(controller.cascade.low, "contact_fallbacks", {})
     metrics["parameters"] = {
         "pattern": {k: getattr(p.pattern, k) for k in p.pattern.__dataclass_fields__},
         "translational_stiffness_N_per_m": p.translational_stiffness,
@@ -400,6 +454,7 @@ def run_walk(
         "switch_tolerance_m": p.switch_tolerance,
         "mu": p.mu,
         "blend_time_s": p.blend_time,
+        "normal_force_margin_N": p.normal_force_margin,
     }
     metrics["human"] = {
         "pelvis_drop_m": human.pelvis_drop,

@@ -191,14 +191,44 @@ def test_one_step_walk_completes(one_step):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="known gap: the ground normal force turns negative for a few ms after heel strike and at "
-    "heel off (C2's allocation is not contact-aware; see docs/walk.md)",
-)
 def test_one_step_walk_keeps_the_feet_pushing(one_step):
-    """No sample with a negative normal ground force while a foot is on the ground."""
-    assert one_step[0].metrics["feasibility_violations"] == 0
+    """The ground never pulls: at every logged sample with a foot on the ground every normal
+    force is >= 0 (the acceptance of issue 7: ``feasibility_violations`` == 0, recomputed here
+    from the logged signal), and C2's contact-aware allocation never had to fall back. Friction
+    and centre-of-pressure violations are counted apart (the centre of pressure is not held:
+    the wearer's weight is not modelled, docs/walk.md)."""
+    result = one_step[0]
+    m, log = result.metrics, result.log
+    Fn = log["min_normal_force"]
+    on_ground = np.isfinite(Fn)
+    assert on_ground.sum() == m["samples_on_ground"] == log.n, "a foot is always on the ground"
+    assert Fn[on_ground].min() >= 0.0, f"normal force down to {Fn[on_ground].min():.1f} N"
+    assert m["feasibility_violations"] == int((~log["normal_ok"]).sum()) == 0
+    assert m["min_normal_force_N"] > 0.0
+    assert m["allocation_contact_fallbacks"] == {}
+    for key in ("friction_violations", "cop_violations"):
+        assert isinstance(m[key], int) and 0 <= m[key] <= log.n, key
+
+
+@pytest.mark.slow
+def test_one_step_walk_without_contact_aware_allocation_pulls_on_the_ground():
+    """The ablation that shows the test above can fail: with the plain allocation (the ratio
+    rule in DSP, ``normal_force_margin=None``) the trailing toe is pulled at heel off."""
+    result = run_walk(WalkParameters(normal_force_margin=None).with_steps(1), progress=False)
+    m = result.metrics
+    assert result.error is None and m["steps_completed"] == 1, result.error
+    assert m["feasibility_violations"] > 10 and m["min_normal_force_N"] < -50.0, (
+        m["feasibility_violations"],
+        m["min_normal_force_N"],
+    )
+    assert m["feasibility_violations"] == int((result.log["min_normal_force"] < 0.0).sum())
+
+
+def test_walk_parameters_reject_a_bad_margin():
+    with pytest.raises(
+        ParameterError, match=r"WalkParameters.normal_force_margin: expected a positive number"
+    ):
+        WalkParameters(normal_force_margin=-5.0)
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -217,13 +247,16 @@ def test_cli_walk_writes_metrics_figure_and_page(tmp_path, capsys):
         "force_max",
         "min_normal_force_N",
         "feasibility_violations",
+        "friction_violations",
+        "cop_violations",
         "constraint_residual_max",
     ):
         assert key in m, key
     assert isinstance(m["steps_completed"], int) and len(m["force_rms"]["back"]) == 3
     assert len(m["force_max"]["back"]) == 3 and isinstance(m["feasibility_violations"], int)
     assert (out / "walk.png").is_file() and (out / "log.npz").is_file()
-    assert "steps 1/1" in captured.out
+    assert "steps 1/1" in captured.out and "feasibility violations (negative normal force) 0;" in captured.out
+    assert "friction violations" in captured.out and "centre of pressure outside the foot" in captured.out
     text = page.read_text()
     assert "<title>exo_pin walk: 1 steps, FARC+C2</title>" in text and len(text) > 5e5, len(text)
 

@@ -51,6 +51,7 @@ from .._kernels.arc import arc_after_allocation, arc_before_allocation
 from ..hydraulics import _length_and_arm, _packed_parameters, _volumes
 from ..phases import Phase
 from .adaptation import ProjectedEstimate
+from .allocation import ContactAllocation
 from .controller import ControllerContext, DesiredMotion, Measurement
 
 __all__ = ["ARCGains", "AdaptiveRobustLowLevel"]
@@ -68,6 +69,14 @@ class ARCGains:
         disturbance_bound: |Delta3| bound [N m]; pressure_disturbance_bound: |Delta4| [N/s].
         allocation: "auto" (square when k = 6, the ratio rule in double support, else QP),
             "ratio" or "qp".
+        contact: contact-aware allocation (:class:`~exo_pin.control.allocation.ContactAllocation`):
+            every overactuated phase allocates by the QP with contact-feasibility rows (the
+            predicted normal ground forces stay >= a margin; the ratio rule stays the objective
+            in double support); single support (square) is unchanged. None (the default): off.
+        impact_observer: on entering this phase, pass the velocity estimate through the
+            phase's plastic impact map (:func:`~exo_pin.constrained.impact_map`, what the plant
+            does to the true velocity when a contact locks) before seeding the observer; else
+            the estimate is only projected onto the new constraints by S. Default False.
     """
 
     K2: float = 40.0
@@ -79,6 +88,8 @@ class ARCGains:
     disturbance_bound: float = 200.0
     pressure_disturbance_bound: float = 1e7
     allocation: str = "auto"
+    contact: ContactAllocation | None = None
+    impact_observer: bool = False
 
     def __post_init__(self):
         for name in (
@@ -97,6 +108,12 @@ class ARCGains:
 
             raise ParameterError(
                 f"ARCGains.allocation: expected 'auto', 'square', 'ratio' or 'qp', got {self.allocation!r}"
+            )
+        if self.contact is not None and not isinstance(self.contact, ContactAllocation):
+            from ..exceptions import ParameterError
+
+            raise ParameterError(
+                f"ARCGains.contact: expected a ContactAllocation or None, got {self.contact!r}"
             )
 
     @classmethod
@@ -128,6 +145,8 @@ class AdaptiveRobustLowLevel:
             gains = {"DSP": ARCGains.paper("DSP"), "default": ARCGains.paper("LSP")}
         self._gain_table = gains if isinstance(gains, Mapping) else {"default": gains}
         self._signals: dict[str, np.ndarray] = {}
+        self._allocator = None
+        self._fallbacks: dict[str, int] = {}
 
     def gains_for(self, phase: Phase) -> ARCGains:
         return self._gain_table.get(phase.name, self._gain_table.get("default", ARCGains()))
@@ -139,6 +158,8 @@ class AdaptiveRobustLowLevel:
         self.dt = context.dt
         m = context.measurement
         self.phase = None
+        self._allocator = None
+        self._fallbacks: dict[str, int] = {}
         self._v_hat = np.zeros(9) if m.v is None else m.v.copy()
         self.delta4 = ProjectedEstimate(
             np.zeros(6), -np.full(6, 1.0), np.full(6, 1.0), np.zeros(6)
@@ -152,6 +173,8 @@ class AdaptiveRobustLowLevel:
         self.g = g
         self.ind = np.array(phase.independent)
         k = self.ind.size
+        if g.impact_observer and phase.contacts:
+            self._v_hat = constrained.impact_map(self.exo, phase, m.q, self._v_hat).v_plus
         self.y = m.q[self.ind].copy()
         self.w = self._v_hat[self.ind].copy()
         self.L1, self.L2 = 2.0 * g.observer_bandwidth, g.observer_bandwidth**2
@@ -168,8 +191,23 @@ class AdaptiveRobustLowLevel:
             np.full(6, g.pressure_disturbance_rate),
         )
         self._P_Ld_prev = None
-        self._allocator = _make_allocator(self.exo, phase, self.params, g.allocation)
+        self._count_fallbacks()
+        self._allocator = _make_allocator(self.exo, phase, self.params, g.allocation, g.contact)
         self._tick = _fused_tick_spec(self.exo, phase, self.params, g, self.dt) if self.fast else None
+
+    def _count_fallbacks(self) -> None:
+        fallbacks = getattr(self._allocator, "fallbacks", 0)
+        if fallbacks:
+            name = self._allocator.phase.name
+            self._fallbacks[name] = self._fallbacks.get(name, 0) + fallbacks
+            self._allocator.fallbacks = 0
+
+    @property
+    def contact_fallbacks(self) -> dict[str, int]:
+        """Samples per phase name where the contact-aware allocation
+        (:attr:`ARCGains.contact`) was infeasible and the plain allocation was used."""
+        self._count_fallbacks()
+        return dict(self._fallbacks)
 
     # ------------------------------------------------------------------ per sample
     def command(self, t: float, m: Measurement, desired: DesiredMotion) -> np.ndarray:
@@ -207,7 +245,9 @@ class AdaptiveRobustLowLevel:
             self.exo, self.phase, m.q, self._v_hat
         )  # raises when J_dep is singular
         _, h = _length_and_arm(self.params, m.q[3:])
-        self._allocator(red, h, tau_d, m.q)  # raises the allocation's SingularConstraintError
+        self._allocator(
+            red, h, tau_d, m.q, v=self._v_hat, F_hm=m.F_hm
+        )  # raises the allocation's SingularConstraintError
         raise AssertionError(f"C2 fused tick: status {status} without a matching error")
 
     def _command_fast(self, m: Measurement, desired: DesiredMotion) -> np.ndarray:
@@ -226,7 +266,7 @@ class AdaptiveRobustLowLevel:
         )  # fmt: skip
         self.delta3.update(z3, dt)
         self._v_hat = v_full
-        P_Ld = self._allocator(red, h, tau_d, q)
+        P_Ld = self._allocator(red, h, tau_d, q, v=v_full, F_hm=m.F_hm)
         have_prev = self._P_Ld_prev is not None
         prev = self._P_Ld_prev if have_prev else P_Ld
         delta4 = self.delta4.value.copy()
@@ -274,7 +314,7 @@ class AdaptiveRobustLowLevel:
         tau_d = red.M @ a_r + red.C @ v_r + red.G + friction @ v_r - self.delta3.value - JF - g.K3 * z3
         self.delta3.update(z3, dt)
         # -- Eq. 40: allocation
-        P_Ld = self._allocator(red, h, tau_d, q)
+        P_Ld = self._allocator(red, h, tau_d, q, v=self._v_hat, F_hm=m.F_hm)
         z4 = P_L - P_Ld
         Pdot_Ld = np.zeros(6) if self._P_Ld_prev is None else (P_Ld - self._P_Ld_prev) / dt
         self._P_Ld_prev = P_Ld
@@ -323,6 +363,8 @@ def _fused_tick_spec(exo, phase: Phase, params, g: ARCGains, dt: float):
     mode = g.allocation
     if mode == "auto":
         mode = "square" if k == 6 else ("ratio" if double_flat else "qp")
+    if g.contact is not None and k < 6:
+        return None  # contact-aware allocation: the QP, around the compiled kernels
     if mode == "square" and k == 6:
         code, geo = _ka.MODE_SQUARE, [0] * 5
     elif mode == "ratio" and double_flat and k == 3:
@@ -360,8 +402,10 @@ def _fused_tick_spec(exo, phase: Phase, params, g: ARCGains, dt: float):
     return head, k
 
 
-def _make_allocator(exo, phase: Phase, params, mode: str):
-    """A function (reduced model, h, tau_d, q) -> P_Ld (6,) for the phase."""
+def _make_allocator(exo, phase: Phase, params, mode: str, contact: ContactAllocation | None = None):
+    """A function (reduced model, h, tau_d, q, *, v, F_hm) -> P_Ld (6,) for the phase (v, F_hm:
+    the velocity estimate (9,) and the measured interaction wrench (9,), used by the
+    contact-aware allocation only)."""
     from . import allocation
 
     k = len(phase.independent)
@@ -369,19 +413,21 @@ def _make_allocator(exo, phase: Phase, params, mode: str):
     double_flat = {"l_sole", "r_sole"} <= contacts
     if mode == "auto":
         mode = "square" if k == 6 else ("ratio" if double_flat else "qp")
+    if contact is not None and k < 6:
+        return allocation.ContactAwareAllocator(exo, phase, params, contact)
     if mode == "square":
-        return lambda red, h, tau_d, q: allocation.allocate_square(red.B, h, tau_d)
+        return lambda red, h, tau_d, q, **_: allocation.allocate_square(red.B, h, tau_d)
     if mode == "ratio":
-        return lambda red, h, tau_d, q: allocation.allocate_ratio(
+        return lambda red, h, tau_d, q, **_: allocation.allocate_ratio(
             red.B, h, tau_d, allocation.double_support_ratio_rows(exo, q)
         )
     if mode == "qp":
         qp = allocation.QPAllocator(params, k)
         if double_flat:
-            return lambda red, h, tau_d, q: (
+            return lambda red, h, tau_d, q, **_: (
                 qp.solve(red.B, h, tau_d, ratio_rows=allocation.double_support_ratio_rows(exo, q)).P_Ld
             )
-        return lambda red, h, tau_d, q: qp.solve(red.B, h, tau_d).P_Ld
+        return lambda red, h, tau_d, q, **_: qp.solve(red.B, h, tau_d).P_Ld
     from ..exceptions import ParameterError
 
     raise ParameterError(f"allocation: expected 'auto', 'square', 'ratio' or 'qp', got {mode!r}")

@@ -157,10 +157,14 @@ class FootSwitchSupervisor:
         return out
 
     def phase(self, t: float, plant, x: np.ndarray) -> Phase:
-        found = phase_from_foot_switches(self.switches(t, plant, x), self.phases)
-        if found is None or found is plant.phase:
-            return plant.phase
-        if self.sequence is not None:
+        switches = self.switches(t, plant, x)
+        if self.sequence is None:
+            found = phase_from_foot_switches(switches, self.phases)
+            if found is None or found is plant.phase:
+                return plant.phase
+        else:
+            # the next phases along the sequence whose pattern matches (a sequence may hold
+            # two variants of one phase, e.g. double support with another independent set)
             seq = self.sequence
             n = len(seq)
             if self._position is None or seq[self._position] is not plant.phase:
@@ -168,11 +172,15 @@ class FootSwitchSupervisor:
                 if not matches:
                     return plant.phase
                 self._position = matches[0]
+            key = tuple(bool(s) for s in switches)
+            if seq[self._position].foot_switches == key:
+                return plant.phase
             ahead = [(self._position + j) % n for j in range(1, self.max_skip + 2)]
-            step = next((k for k in ahead if seq[k] is found), None)
+            step = next((k for k in ahead if seq[k].foot_switches == key), None)
             if step is None:
                 return plant.phase
             self._position = step
+            found = seq[step]
         self.transitions.append((float(t), found.name))
         return found
 
