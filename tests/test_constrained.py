@@ -336,3 +336,18 @@ def test_generality_on_talos_legs(rng, phase):
     np.testing.assert_allclose(fd.qdd, theirs, atol=1e-8 * _scale(theirs))
     assert fd.F_L is None and red.J_hm.shape == (0, phase.dof)
     assert math.isfinite(float(np.linalg.eigvalsh(red.M).min())) and np.linalg.eigvalsh(red.M).min() > 0
+
+
+@pytest.mark.parametrize("phase", P.ALL_PHASES, ids=lambda p: p.name)
+def test_contact_force_map_is_the_kkt_wrench_affine_in_tau(exo, rng, phase):
+    """lambda_0 + Lambda tau equals forward_dynamics' contact wrenches for three random torques
+    at one random consistent state with an interaction wrench (1e-9 relative): the wrenches are
+    exactly affine in tau at a given (q, v, F_hm)."""
+    q, v, _ = consistent_state(exo, phase, rng)
+    F = rng.uniform(-30.0, 30.0, 9)
+    lam0, Lam = K.contact_force_map(exo, phase, q, v, F)
+    assert lam0.shape == (phase.n_constraints,) and Lam.shape == (phase.n_constraints, 6)
+    for _ in range(3):
+        tau = rng.uniform(-80.0, 80.0, 6)
+        ref = K.forward_dynamics(exo, phase, q, v, tau, F).contact_forces
+        assert np.abs(lam0 + Lam @ tau - ref).max() <= 1e-9 * np.abs(ref).max()

@@ -459,3 +459,128 @@ def test_pid_gains_reject_inconsistent_options(kwargs, needle):
 
     with pytest.raises(ParameterError, match=needle):
         PIDGains(**kwargs)
+
+
+# ============================================================================ contact-aware allocation
+def _ground(exo, params, phase, q, v, h, P, F):
+    """(normal forces, friction ratios) of the contacts [N, -] for load forces P, from the KKT
+    forward dynamics with the pistons' friction (an independent path from contact_force_map)."""
+    tau = h * P + hy.friction_torques(params, q[3:], v[3:])
+    fd = constrained.forward_dynamics(exo, phase, q, v, tau, F)
+    rep = constrained.contact_feasibility(exo, phase, q, fd)
+    return np.array([c.normal_force for c in rep.contacts]), np.array(
+        [c.friction_ratio for c in rep.contacts]
+    )
+
+
+def _overactuated(exo, params, phase, seed):
+    q, v, _ = consistent_state(exo, phase, np.random.default_rng(seed))
+    v = 0.2 * v
+    red = constrained.reduced_model(exo, phase, q, v)
+    h = hy.moment_arm(params, q[3:])
+    F = np.array([8.0, -5.0, 0.3, 0.0, 0.0, 0.0, 2.0, 1.0, 0.1])
+    ratio = al.double_support_ratio_rows(exo, q) if phase is phases.DSP else None
+    tau_d = red.G + 0.5  # about holding the weight
+    plain = al.QPAllocator(params, len(phase.independent)).solve(red.B, h, tau_d, ratio_rows=ratio).P_Ld
+    return q, v, red, h, F, tau_d, plain
+
+
+@pytest.mark.parametrize(
+    ("phase", "seed", "margin"),
+    [(phases.DSP, 0, 100.0), (phases.RHS, 3, 30.0), (phases.LTO, 0, 150.0)],
+    ids=["DSP", "RHS", "LTO"],
+)
+def test_contact_aware_allocation_lifts_the_smallest_normal_force(exo, params, phase, seed, margin):
+    """Where the plain allocation (ratio rule in DSP, smallest forces else) leaves a contact's
+    normal force below the margin, the contact-aware one still meets B_r h P = tau_d (1e-8
+    relative) and the force bounds, and the forward dynamics with its forces give every
+    normal force >= margin, the smallest one on it (1e-6 relative): the row binds."""
+    q, v, red, h, F, tau_d, plain = _overactuated(exo, params, phase, seed)
+    assert _ground(exo, params, phase, q, v, h, plain, F)[0].min() < margin - 10.0, "test data: row must bind"
+    alloc = al.ContactAwareAllocator(exo, phase, params, al.ContactAllocation(normal_margin=margin))
+    P = alloc(red, h, tau_d, q, v=v, F_hm=F)
+    assert _rel((red.B * h) @ P - tau_d, tau_d) < 1e-8
+    lo, hi = al.force_bounds(params)
+    assert (P >= lo - 1e-6).all() and (P <= hi + 1e-6).all()
+    normal = _ground(exo, params, phase, q, v, h, P, F)[0]
+    assert normal.min() == pytest.approx(margin, rel=1e-6), normal
+    assert alloc.predicted_min_normal == pytest.approx(normal.min(), rel=1e-9)
+    assert alloc.fallbacks == 0 and alloc.relaxed == 0
+
+
+def test_contact_aware_allocation_is_the_plain_one_when_no_row_binds(exo, params):
+    """DSP with every normal force well above the margin: the ratio-rule allocation (1e-6)."""
+    q, v, red, h, F, tau_d, plain = _overactuated(exo, params, phases.DSP, 2)
+    assert _ground(exo, params, phases.DSP, q, v, h, plain, F)[0].min() > 60.0, "test data"
+    alloc = al.ContactAwareAllocator(exo, phases.DSP, params, al.ContactAllocation(normal_margin=20.0))
+    assert _rel(alloc(red, h, tau_d, q, v=v, F_hm=F) - plain, plain) < 1e-6
+
+
+def test_contact_aware_allocation_friction_rows_and_relaxation(exo, params):
+    """LTO, where the plain allocation's toe friction ratio is ~0.45: with mu = 0.2 every
+    contact's ratio is <= mu (1e-6) and the normal rows still hold; with mu = 1e-3 the friction
+    rows are infeasible, dropped (``relaxed``), and the normal rows hold; with a margin beyond
+    the cylinders the sample falls back to the plain allocation (``fallbacks``)."""
+    q, v, red, h, F, tau_d, plain = _overactuated(exo, params, phases.LTO, 0)
+    assert _ground(exo, params, phases.LTO, q, v, h, plain, F)[1].max() > 0.4, "test data"
+    for mu, relaxed in ((0.2, 0), (1e-3, 1)):
+        alloc = al.ContactAwareAllocator(exo, phases.LTO, params, al.ContactAllocation(20.0, mu=mu))
+        P = alloc(red, h, tau_d, q, v=v, F_hm=F)
+        normal, ratio = _ground(exo, params, phases.LTO, q, v, h, P, F)
+        assert alloc.relaxed == relaxed and alloc.fallbacks == 0, mu
+        assert normal.min() >= 20.0 * (1 - 1e-6) and _rel((red.B * h) @ P - tau_d, tau_d) < 1e-8
+        if not relaxed:
+            assert ratio.max() <= mu * (1 + 1e-6), ratio
+    alloc = al.ContactAwareAllocator(exo, phases.LTO, params, al.ContactAllocation(normal_margin=1e5))
+    P = alloc(red, h, tau_d, q, v=v, F_hm=F)
+    assert alloc.fallbacks == 1 and _rel(P - plain, plain) < 1e-6
+
+
+def test_contact_allocation_rejects_bad_settings():
+    from exo_pin.control.arc import ARCGains
+
+    with pytest.raises(ParameterError, match=r"ContactAllocation.normal_margin: expected a number >= 0"):
+        al.ContactAllocation(normal_margin=-1.0)
+    with pytest.raises(ParameterError, match=r"ContactAllocation.mu: expected a positive number or None"):
+        al.ContactAllocation(mu=0.0)
+    with pytest.raises(ParameterError, match=r"ARCGains.contact: expected a ContactAllocation or None"):
+        ARCGains(contact=30.0)
+
+
+def test_c2_contact_option_allocates_overactuated_phases_only(exo, params):
+    """ARCGains.contact: C2 allocates heel strike, double support and toe off with the
+    contact-aware QP (no fused tick there) and single support by the square solve (fused)."""
+    from exo_pin.control.arc import AdaptiveRobustLowLevel, ARCGains
+
+    c2 = AdaptiveRobustLowLevel(ARCGains(contact=al.ContactAllocation()))
+    for phase in (phases.LSP, phases.RHS, phases.DSP, phases.LTO):
+        context, _ = _pid_context(exo, params, phase.name)
+        c2.reset(context)
+        aware = isinstance(c2._allocator, al.ContactAwareAllocator)
+        assert aware == (phase.dof < 6) and (c2._tick is None) == aware, phase.name
+    plain = AdaptiveRobustLowLevel(ARCGains())
+    context, _ = _pid_context(exo, params, "DSP")
+    plain.reset(context)
+    assert plain._tick is not None and not isinstance(plain._allocator, al.ContactAwareAllocator)
+
+
+def test_c2_impact_observer_passes_the_estimate_through_the_impact_map(exo, params):
+    """ARCGains.impact_observer: entering RHS from LSP with a velocity estimate that moves the
+    right heel, C2's estimate becomes impact_map's v+ (J_c v+ = 0); without it, S v_ind."""
+    from exo_pin.control.arc import AdaptiveRobustLowLevel, ARCGains
+    from exo_pin.control.controller import Measurement
+
+    context, m = _pid_context(exo, params, "LSP")
+    q = m.q
+    v = constrained.project_velocity(exo, phases.LSP, q, np.random.default_rng(4).uniform(-0.5, 0.5, 9))
+    m_rhs = Measurement(0.0, q, m.P1, m.P2, m.F_hm, phases.RHS.foot_switches, phases.RHS)
+    for on in (True, False):
+        c2 = AdaptiveRobustLowLevel(ARCGains(impact_observer=on))
+        c2.reset(context)
+        c2._v_hat = v.copy()
+        c2._enter_phase(phases.RHS, m_rhs)
+        v_plus = constrained.impact_map(exo, phases.RHS, q, v).v_plus
+        S = constrained.reduced_model(exo, phases.RHS, q, v_plus).S
+        expected = v_plus if on else S @ v[list(phases.RHS.independent)]
+        np.testing.assert_allclose(c2._v_hat if on else S @ c2.w, expected, rtol=0, atol=1e-12)
+        assert np.abs(v_plus - v).max() > 1e-2, "test data: the impact changes the velocity"

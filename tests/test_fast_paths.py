@@ -295,12 +295,12 @@ class _SwayingHuman:
         return HumanSample(self.p0 + self.a * s, self.a * self.w * c, None, None)
 
 
-def _closed_loop(exo, hyd, phase, human, x0_q, x0_v, targets, controller_name, fast, duration):
+def _closed_loop(exo, hyd, phase, human, x0_q, x0_v, targets, controller_name, fast, duration, gains=None):
     from exo_pin.control.presets import build_controller
 
     plant = sim.Plant(exo, hyd, phase, human=human, contact_targets=targets, fast=fast)
     x0 = sim.static_initial_state(plant, x0_q, x0_v)
-    ctrl = build_controller(controller_name)
+    ctrl = build_controller(controller_name, gains=gains)
     ctrl.high.fast = fast
     if hasattr(ctrl.low, "fast"):
         ctrl.low.fast = fast
@@ -309,7 +309,7 @@ def _closed_loop(exo, hyd, phase, human, x0_q, x0_v, targets, controller_name, f
     if fast:  # the compiled paths did run
         assert plant._fast_cache.get("planar") is not None, "the plant's planar step did not run"
         assert ctrl.high._spec is not None, "FARC's compiled update did not run"
-        if controller_name.endswith("C2") and phase.name in ("LSP", "DSP"):
+        if controller_name.endswith("C2") and phase.name in ("LSP", "DSP") and gains is None:
             assert ctrl.low._tick is not None, "C2's fused tick did not run"
     return result
 
@@ -368,6 +368,28 @@ def test_closed_loop_point_contact_phase_matches_reference(exo, hyd, rng):
         for fast in (True, False)
     ]
     _assert_logs_close(runs[0], runs[1], "FARC+C2 RHS")
+    assert np.abs(runs[1].log["F_hm"]).max() > 1e-3
+
+
+@pytest.mark.parametrize("name", ["RHS", "DSP"])
+def test_closed_loop_contact_aware_allocation_matches_reference(exo, hyd, rng, name):
+    """FARC+C2 with the walk's C2 gains (contact-aware QP allocation, impact-aware observer
+    reset) in heel strike and double support: the compiled kernels around the allocation and
+    the numpy reference give the same log (the fused tick does not cover the QP)."""
+    from exo_pin.interface import exo_interaction_state
+    from exo_pin.walk import walk_gain_overrides
+
+    phase = P.phase_by_name(name)
+    q, v, targets = consistent_state(exo, phase, rng)
+    v = np.zeros(9)
+    poses0 = exo_interaction_state(exo, q, v).poses
+    human = _SwayingHuman(poses0, [1e-3, 5e-4, 2e-3, 0.0, 0.0, 0.0, 5e-4, 5e-4, 2e-3])  # mm, mrad
+    gains = walk_gain_overrides()
+    runs = [
+        _closed_loop(exo, hyd, phase, human, q, v, dict(targets), "FARC+C2", fast, HORIZON["FARC+C2"], gains)
+        for fast in (True, False)
+    ]
+    _assert_logs_close(runs[0], runs[1], f"FARC+C2 {name}, contact-aware")
     assert np.abs(runs[1].log["F_hm"]).max() > 1e-3
 
 

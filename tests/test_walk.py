@@ -168,6 +168,31 @@ def test_walking_pattern_rejects_bad_values():
         WalkingPattern(heel_fraction=0.6, flat_fraction=0.5)
 
 
+def test_supervisor_follows_a_sequence_with_two_double_support_variants():
+    """WALKING_SEQUENCE holds DSP (q1..q3) and DSP_RIGHT_JOINTS (q4..q6), one switch pattern:
+    driven by the patterns of two strides, the supervisor returns the sequence's own phase
+    objects in order -- DSP after a right heel strike, DSP_RIGHT_JOINTS after a left one --
+    and a repeated pattern keeps the phase."""
+    from types import SimpleNamespace
+
+    from exo_pin.control.supervisor import FootSwitchSupervisor
+    from exo_pin.phases import DSP, DSP_RIGHT_JOINTS, LSP, WALKING_SEQUENCE
+
+    assert DSP_RIGHT_JOINTS.name == "DSP" and DSP_RIGHT_JOINTS.foot_switches == DSP.foot_switches
+    assert DSP_RIGHT_JOINTS.independent == (6, 7, 8) and DSP_RIGHT_JOINTS.contacts == DSP.contacts
+    sup = FootSwitchSupervisor(sequence=WALKING_SEQUENCE, max_skip=1)
+    plant = SimpleNamespace(phase=LSP)
+    seen = []
+    for target in WALKING_SEQUENCE[1:] + WALKING_SEQUENCE[:1] + WALKING_SEQUENCE[1:]:
+        for _ in range(2):  # the second sample: same pattern, same phase
+            sup.switches = lambda t, plant, x, key=target.foot_switches: key
+            plant.phase = sup.phase(0.0, plant, None)
+            assert plant.phase is target, (target, plant.phase)
+        seen.append(plant.phase)
+    assert seen[1] is DSP and seen[5] is DSP_RIGHT_JOINTS and seen[9] is DSP and seen[13] is DSP_RIGHT_JOINTS
+    assert [name for _, name in sup.transitions] == [p.name for p in seen]
+
+
 # ----------------------------------------------------------------------------- closed loop
 @pytest.fixture(scope="module")
 def one_step(tmp_path_factory):
