@@ -101,10 +101,12 @@ def walk_gain_overrides(normal_force_margin: float | None = NORMAL_FORCE_MARGIN)
       through the plastic impact map the plant applies to the true velocity. Without it the
       observer starts the new phase with the pre-impact velocity, the load-force feedforward
       ``beta q_v x'`` is wrong for ~25 ms and the actual load forces leave the allocated ones
-      (the locked heel was pulled with up to -60 N for ~6 ms after each heel strike).
+      (6-step walk without it: 485 samples with a negative normal force, down to -185 N, most
+      of them in the first milliseconds after a heel strike).
 
     FARC's gains are unchanged. Friction rows (``ContactAllocation(mu=...)``) are not used:
-    they make the QP infeasible in double support and the normal rows are then dropped too.
+    they make the QP infeasible on some double-support samples, and the states this leads to
+    make even the normal rows infeasible later (docs/walk.md).
     """
     from .control.allocation import ContactAllocation
     from .control.arc import ARCGains
