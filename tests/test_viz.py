@@ -404,3 +404,29 @@ def test_exported_page_draws_and_moves_in_chromium(webgl, exported):
     changed = int((np.abs(early[TOP_ROWS:] - late[TOP_ROWS:]).sum(axis=-1) > 30).sum())
     print(f"pixels changed between the two screenshots: {changed}")
     assert changed > 500, "the animation does not move"
+
+
+@pytest.mark.slow
+def test_walk_page_from_the_cli_draws_the_walk_in_chromium(webgl, tmp_path):
+    """The page `exo-pin walk --steps 1 --html FILE` writes (the real walk, not a synthetic
+    log) draws the exoskeleton and the human ghost in headless Chromium, and moves."""
+    from exo_pin import cli
+
+    page = tmp_path / "walk.html"
+    before = meshcat_server_pids()
+    code = cli.main(
+        ["walk", "--steps", "1", "--out", str(tmp_path / "w"), "--html", str(page), "--no-progress"]
+    )
+    assert code == 0, "exo-pin walk --steps 1 failed"
+    assert_no_new_servers(before)
+    early = screenshot(webgl, page.as_uri(), 300, "walk_early")
+    late = screenshot(webgl, page.as_uri(), 1500, "walk_late")
+    for img in (early, late):
+        body = img[TOP_ROWS:]
+        r, g, b = body[..., 0], body[..., 1], body[..., 2]
+        blue = ((b > 150) & (b > r + 60)).mean()
+        orange = ((r > 200) & (g > 80) & (g < 190) & (b < 90)).mean()
+        assert blue > 0.002, f"no exoskeleton legs on the walk page (leg-blue fraction {blue:.4f})"
+        assert orange > 0.0005, f"no human ghost on the walk page (ghost-orange fraction {orange:.4f})"
+    changed = int((np.abs(early[TOP_ROWS:] - late[TOP_ROWS:]).sum(axis=-1) > 30).sum())
+    assert changed > 500, f"the walk page does not move ({changed} pixels changed between 0.3 s and 1.5 s)"
