@@ -572,6 +572,8 @@ def reduced_model(robot: RigidBodyModel, phase: Phase, q, v) -> ReducedModel:
         _init_work(robot, idx)
     tree = robot.planar_tree
     if tree is not None:  # the compiled planar kernel: one call (exo_pin._kernels.planar)
+        if not (q.flags.writeable and v.flags.writeable):  # one numba type: compile once
+            q, v = q.copy(), v.copy()
         M_r, C_r, G_r, B_r, J_hm, S, Sdot, ok = reduce_phase_planar(
             tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, q, v, w["cids"], w["hids"], robot.B_a,
             idx.flat_rows, idx.dep, idx.ind, _PLANAR, 1.0 / SINGULAR_TOLERANCE**2, w["J6"], w["Jd6"], w["H6"],

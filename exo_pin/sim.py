@@ -664,6 +664,8 @@ class Plant:
                 return None
             tree, fr, _, _, out, _ = pl
             W, si = self._fast_cache["ev"][7:9]
+            if not (hpose.flags.writeable and hvel.flags.writeable):  # one numba type: compile once
+                hpose, hvel = hpose.copy(), hvel.copy()
             _kp.planar_interaction(
                 q, v, hpose, hvel, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, out
             )
