@@ -432,6 +432,53 @@ def constraint_residual(H0, H1, T0, T1, J0, J1, v, si, out):
     return True
 
 
+# ----------------------------------------------------------------------------- stage parts
+@njit(cache=True, nogil=True)
+def _actuation(hp, xs, u, nv, valve_dynamics, tau, dx):
+    """The cylinders' part of a stage at state xs (DESIGN.md section 8): chamber-pressure
+    derivatives (and the valve's, with valve dynamics) into dx, joint torques [N m] into
+    tau (6,). Returns 0.0, or NaN when a torque is not finite (to add to a finiteness sum)."""
+    s = 2 * nv
+    x_v = xs[s + 12 : s + 18] if valve_dynamics else u
+    hydraulic_rhs(
+        hp,
+        xs[nv - 6 : nv],
+        xs[s - 6 : s],
+        xs[s : s + 6],
+        xs[s + 6 : s + 12],
+        x_v,
+        tau,
+        dx[s : s + 6],
+        dx[s + 6 : s + 12],
+    )
+    if valve_dynamics:
+        valve_rhs(hp, xs[s + 12 : s + 18], xs[s + 18 : s + 24], u, dx[s + 12 : s + 18], dx[s + 18 : s + 24])
+    finite = 0.0
+    for j in range(6):
+        finite += tau[j] * 0.0
+    return finite
+
+
+@njit(cache=True, nogil=True)
+def _actuated_force(B, tau, nle, rhs):
+    """rhs (nv,) = B tau - nle: the actuators' generalized force less the bias terms."""
+    for i in range(rhs.shape[0]):
+        acc = 0.0
+        for j in range(6):
+            acc += B[i, j] * tau[j]
+        rhs[i] = acc - nle[i]
+
+
+@njit(cache=True, nogil=True)
+def _add_interface_force(Jh, F, rhs):
+    """rhs += J_hm^T F_hm, with Jh (3, 3, nv) the interaction frames' planar Jacobians."""
+    for i in range(rhs.shape[0]):
+        acc = 0.0
+        for k in range(3):
+            acc += Jh[k, 0, i] * F[3 * k] + Jh[k, 1, i] * F[3 * k + 1] + Jh[k, 2, i] * F[3 * k + 2]
+        rhs[i] += acc
+
+
 # ----------------------------------------------------------------------------- one stage
 @njit(cache=True)
 def plant_stage(
@@ -470,11 +517,7 @@ def plant_stage(
     crow = si[I_ROWS : I_ROWS + m]
     cidx = si[I_ROWS + m : I_ROWS + 2 * m]
     dx = K[row]
-    q = xs[0:nv]
     v = xs[nv : 2 * nv]
-    s = 2 * nv
-    P1 = xs[s : s + 6]
-    P2 = xs[s + 6 : s + 12]
     tau = aux[AUX_TAU : AUX_TAU + 6]
     F = aux[AUX_F : AUX_F + 9]
     ep = aux[AUX_POSE : AUX_POSE + 9]
@@ -482,19 +525,10 @@ def plant_stage(
     finite = 0.0
     for i in range(2 * nv):
         finite += xs[i] * 0.0
-    x_v = xs[s + 12 : s + 18] if valve_dynamics else u
-    hydraulic_rhs(hp, q[nv - 6 :], v[nv - 6 :], P1, P2, x_v, tau, dx[s : s + 6], dx[s + 6 : s + 12])
-    if valve_dynamics:
-        valve_rhs(hp, xs[s + 12 : s + 18], xs[s + 18 : s + 24], u, dx[s + 12 : s + 18], dx[s + 18 : s + 24])
-    for j in range(6):
-        finite += tau[j] * 0.0
+    finite += _actuation(hp, xs, u, nv, valve_dynamics, tau, dx)
     # generalized force B tau - nle (+ J_hm^T F_hm)
     rhs = np.empty(nv)
-    for i in range(nv):
-        acc = 0.0
-        for j in range(6):
-            acc += B[i, j] * tau[j]
-        rhs[i] = acc - nle[i]
+    _actuated_force(B, tau, nle, rhs)
     if si[I_HUMAN] != 0:
         support = si[I_ROWS + 2 * m : I_ROWS + 2 * m + 3 * nv].reshape((3, nv))
         ev = np.empty(9)
@@ -503,11 +537,7 @@ def plant_stage(
         spring_wrench(h_pose, h_vel, ep, ev, gains, si[I_DAMPED] != 0, F)
         for i in range(9):
             finite += F[i] * 0.0 + h_vel[i] * 0.0
-        for i in range(nv):  # J_hm^T F_hm
-            acc = 0.0
-            for k in range(3):
-                acc += Jh[k, 0, i] * F[3 * k] + Jh[k, 1, i] * F[3 * k + 1] + Jh[k, 2, i] * F[3 * k + 2]
-            rhs[i] += acc
+        _add_interface_force(Jh, F, rhs)
     else:
         for i in range(9):
             F[i] = 0.0
@@ -650,9 +680,6 @@ def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx
     m = si[I_M]
     q = xs[0:nv]
     v = xs[nv : 2 * nv]
-    s = 2 * nv
-    P1 = xs[s : s + 6]
-    P2 = xs[s + 6 : s + 12]
     tau = aux[AUX_TAU : AUX_TAU + 6]
     F = aux[AUX_F : AUX_F + 9]
     ep = aux[AUX_POSE : AUX_POSE + 9]
@@ -663,29 +690,16 @@ def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx
     if finite != 0.0:
         return NON_FINITE
     _kpl.forward(JT, JI, q, v, KS)
-    x_v = xs[s + 12 : s + 18] if valve_dynamics else u
-    hydraulic_rhs(hp, q[nv - 6 :], v[nv - 6 :], P1, P2, x_v, tau, dx[s : s + 6], dx[s + 6 : s + 12])
-    if valve_dynamics:
-        valve_rhs(hp, xs[s + 12 : s + 18], xs[s + 18 : s + 24], u, dx[s + 12 : s + 18], dx[s + 18 : s + 24])
-    for j in range(6):
-        finite += tau[j] * 0.0
+    finite += _actuation(hp, xs, u, nv, valve_dynamics, tau, dx)
     _kpl.mass_matrix(JT, JI, KS, M, work)
     _kpl.bias_terms(JT, JI, KS, nle, G, work)
-    for i in range(nv):
-        acc = 0.0
-        for j in range(6):
-            acc += B[i, j] * tau[j]
-        rhs[i] = acc - nle[i]
+    _actuated_force(B, tau, nle, rhs)
     if si[I_HUMAN] != 0:
         _planar_interface(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev, pose)
         spring_wrench(h_pose, h_vel, ep, ev, gains, si[I_DAMPED] != 0, F)
         for i in range(9):
             finite += F[i] * 0.0 + h_vel[i] * 0.0
-        for i in range(nv):  # J_hm^T F_hm
-            acc = 0.0
-            for k in range(3):
-                acc += Jh[k, 0, i] * F[3 * k] + Jh[k, 1, i] * F[3 * k + 1] + Jh[k, 2, i] * F[3 * k + 2]
-            rhs[i] += acc
+        _add_interface_force(Jh, F, rhs)
     else:
         for i in range(9):
             F[i] = 0.0
