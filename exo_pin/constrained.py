@@ -312,28 +312,17 @@ def contact_force_map(robot: RigidBodyModel, phase: Phase, q, v, F_hm=None) -> t
     if F is not None:
         rhs += _interaction_jacobian(robot, idx).T @ F
     M = pin.crba(model, data, q)
-    try:
-        L = np.linalg.cholesky(M)
-    except np.linalg.LinAlgError:
-        raise SingularConstraintError(
-            f"mass matrix not positive definite at q={np.round(q, 6).tolist()}", q
-        ) from None
-    J = kin.J
-    X = _cho_solve(L, np.column_stack((J.T, rhs, robot.B_a)))  # M^-1 [J^T, rhs, B_a]
-    m = idx.m
-    A = J @ X[:, :m]
-    b = np.column_stack((-kin.gamma - J @ X[:, m], -(J @ X[:, m + 1 :])))
-    try:
-        sol = np.linalg.solve(A, b)
-    except np.linalg.LinAlgError:
-        raise SingularConstraintError(
-            f"constraint Jacobian rank deficient at q={np.round(q, 6).tolist()}", q
-        ) from None
-    return sol[:, 0], sol[:, 1:]
+    # The KKT solve of forward_dynamics with one column for tau = 0 and one per actuator
+    # (whose columns carry no drift): lambda(tau) = lambda_0 + Lambda tau.
+    gamma = np.zeros((idx.m, 1 + nu))
+    gamma[:, 0] = kin.gamma
+    _, lam = _solve_kkt(M, kin.J, np.column_stack((rhs, robot.B_a)), gamma, q)
+    return lam[:, 0], lam[:, 1:]
 
 
 def _solve_kkt(M, J, rhs, gamma, q):
-    """Solve [M -J^T; J 0][qdd; lam] = [rhs; -gamma] by the range-space method."""
+    """Solve [M -J^T; J 0][qdd; lam] = [rhs; -gamma] by the range-space method (rhs (nv,)
+    with gamma (m,), or several right-hand sides as columns: rhs (nv, k), gamma (m, k))."""
     m = J.shape[0]
     try:
         L = np.linalg.cholesky(M)
