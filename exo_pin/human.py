@@ -415,7 +415,63 @@ def _readonly(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
-class HumanMotion:
+class _GridMotion:
+    """Look-up shared by the human motions stored on a uniform time grid: subclasses set
+    ``spacing`` [s], ``poses``, ``velocities``, ``q``, ``v`` (n, 9), ``_n``, ``_inv_spacing``,
+    ``_t_end``, and ``_WHAT`` (how the error messages name the motion)."""
+
+    _WHAT = "human motion"
+
+    @property
+    def n_samples(self) -> int:
+        """Number of grid samples."""
+        return self._n
+
+    @property
+    def t_end(self) -> float:
+        """Last grid time [s] (``>= duration``)."""
+        return self._t_end
+
+    @property
+    def times(self) -> np.ndarray:
+        """Grid times [s], shape (n,)."""
+        return np.arange(self._n) * self.spacing
+
+    def at(self, t: float) -> HumanSample:
+        """The human at time t [s] in ``[0, t_end]``.
+
+        On the grid (``t / spacing`` within 1e-6 of an integer, as the simulator's stage
+        times are) it returns read-only views of the stored rows (about 1 us); between grid
+        points it interpolates linearly (error below ``spacing^2 / 8`` times the
+        acceleration, about 3e-10 m at 50 us).
+
+        Raises:
+            ParameterError: t outside ``[0, t_end]``.
+        """
+        x = t * self._inv_spacing
+        i = int(x + 0.5) if x >= 0.0 else -1
+        if 0 <= i < self._n and abs(x - i) <= _ON_GRID:
+            return HumanSample(self.poses[i], self.velocities[i], self.q[i], self.v[i])
+        return self._interpolate(t, x)
+
+    def _interpolate(self, t: float, x: float) -> HumanSample:
+        slack = _ON_GRID
+        if not (math.isfinite(x) and -slack <= x <= self._n - 1 + slack):
+            raise ParameterError(
+                f"t: {t!r} s is outside the {self._WHAT}'s time range [0, {self._t_end:.6g}] s"
+            )
+        i = min(max(int(x), 0), self._n - 2)
+        w = min(max(x - i, 0.0), 1.0)
+        u = 1.0 - w
+        return HumanSample(
+            u * self.poses[i] + w * self.poses[i + 1],
+            u * self.velocities[i] + w * self.velocities[i + 1],
+            u * self.q[i] + w * self.q[i + 1],
+            u * self.v[i] + w * self.v[i + 1],
+        )
+
+
+class HumanMotion(_GridMotion):
     """The human's motion through one phase, precomputed on a uniform grid (DESIGN.md section 6).
 
     Build it with :meth:`from_joint_reference` (or :meth:`from_paper`); read it with
@@ -590,54 +646,6 @@ class HumanMotion:
         )
 
     # ------------------------------------------------------------------ look-up
-    @property
-    def n_samples(self) -> int:
-        """Number of grid samples."""
-        return self._n
-
-    @property
-    def t_end(self) -> float:
-        """Last grid time [s] (``>= duration``)."""
-        return self._t_end
-
-    @property
-    def times(self) -> np.ndarray:
-        """Grid times [s], shape (n,)."""
-        return np.arange(self._n) * self.spacing
-
-    def at(self, t: float) -> HumanSample:
-        """The human at time t [s] in ``[0, t_end]``.
-
-        On the grid (``t / spacing`` within 1e-6 of an integer, as the simulator's stage
-        times are) it returns read-only views of the stored rows (about 1 us); between grid
-        points it interpolates linearly (error below ``spacing^2 / 8`` times the
-        acceleration, about 3e-10 m at 50 us).
-
-        Raises:
-            ParameterError: t outside ``[0, t_end]``.
-        """
-        x = t * self._inv_spacing
-        i = int(x + 0.5) if x >= 0.0 else -1
-        if 0 <= i < self._n and abs(x - i) <= _ON_GRID:
-            return HumanSample(self.poses[i], self.velocities[i], self.q[i], self.v[i])
-        return self._interpolate(t, x)
-
-    def _interpolate(self, t: float, x: float) -> HumanSample:
-        slack = _ON_GRID
-        if not (math.isfinite(x) and -slack <= x <= self._n - 1 + slack):
-            raise ParameterError(
-                f"t: {t!r} s is outside the human motion's time range [0, {self._t_end:.6g}] s"
-            )
-        i = min(max(int(x), 0), self._n - 2)
-        w = min(max(x - i, 0.0), 1.0)
-        u = 1.0 - w
-        return HumanSample(
-            u * self.poses[i] + w * self.poses[i + 1],
-            u * self.velocities[i] + w * self.velocities[i + 1],
-            u * self.q[i] + w * self.q[i + 1],
-            u * self.v[i] + w * self.v[i + 1],
-        )
-
     def evaluate_exact(self, t: float) -> HumanSample:
         """The human at time t [s] computed directly (reference, closure, kinematics), not
         interpolated: for checking the grid. Needs the reference and the model it was built with."""
@@ -1061,7 +1069,7 @@ def _leg_geometry(exo: ExoModel) -> _LegGeometry:
     return legs[0]
 
 
-class WalkingMotion:
+class WalkingMotion(_GridMotion):
     """The human walking N steps: configuration, back/cuff poses and the contact schedule.
 
     Construction (:meth:`build`), per grid time t (spacing ``dt / 2``):
@@ -1132,6 +1140,8 @@ class WalkingMotion:
     """
 
     phase_names: tuple[str, ...] = ("LSP", "RHS", "DSP", "LTO", "RSP", "LHS", "RTO")
+
+    _WHAT = "walking motion"
 
     def __init__(
         self, pattern: WalkingPattern, spacing: float, arrays: Mapping[str, np.ndarray], extra: Mapping
@@ -1255,43 +1265,9 @@ class WalkingMotion:
         return cls(pattern, h, arrays, {"footprints": footprints, "pelvis_drop": drop, "geometry": geo})
 
     # ------------------------------------------------------------------ look-up
-    @property
-    def n_samples(self) -> int:
-        return self._n
-
-    @property
-    def t_end(self) -> float:
-        """Last grid time [s]."""
-        return self._t_end
-
-    @property
-    def times(self) -> np.ndarray:
-        """Grid times [s], shape (n,)."""
-        return np.arange(self._n) * self.spacing
-
     def _index(self, t: float) -> int:
         i = round(t * self._inv_spacing)
         return min(max(i, 0), self._n - 1)
-
-    def at(self, t: float) -> HumanSample:
-        """The human at time t [s] in ``[0, t_end]`` (grid rows on the grid, linear between)."""
-        x = t * self._inv_spacing
-        i = int(x + 0.5) if x >= 0.0 else -1
-        if 0 <= i < self._n and abs(x - i) <= _ON_GRID:
-            return HumanSample(self.poses[i], self.velocities[i], self.q[i], self.v[i])
-        if not (math.isfinite(x) and -_ON_GRID <= x <= self._n - 1 + _ON_GRID):
-            raise ParameterError(
-                f"t: {t!r} s is outside the walking motion's time range [0, {self._t_end:.6g}] s"
-            )
-        i = min(max(int(x), 0), self._n - 2)
-        w = min(max(x - i, 0.0), 1.0)
-        u = 1.0 - w
-        return HumanSample(
-            u * self.poses[i] + w * self.poses[i + 1],
-            u * self.velocities[i] + w * self.velocities[i + 1],
-            u * self.q[i] + w * self.q[i + 1],
-            u * self.v[i] + w * self.v[i + 1],
-        )
 
     def phase_name_at(self, t: float) -> str:
         """The human's contact phase at t [s] (nearest grid sample)."""
