@@ -356,6 +356,19 @@ class AdaptiveRobustLowLevel:
         return sig
 
 
+def _allocation_mode(phase: Phase, mode: str, contact: ContactAllocation | None) -> tuple[str, bool]:
+    """(the allocation a phase gets, whether both soles are locked): "contact" for the
+    contact-aware QP (``contact`` given and the phase overactuated), else ``mode`` with
+    "auto" resolved (square when k = 6, the ratio rule in double support, else the QP)."""
+    k = len(phase.independent)
+    double_flat = {"l_sole", "r_sole"} <= {c.frame for c in phase.contacts}
+    if contact is not None and k < 6:
+        return "contact", double_flat
+    if mode == "auto":
+        mode = "square" if k == 6 else ("ratio" if double_flat else "qp")
+    return mode, double_flat
+
+
 def _fused_tick_spec(exo, phase: Phase, params, g: ARCGains, dt: float):
     """(the constant leading arguments of :func:`exo_pin._kernels.arc.c2_tick`, k) for this
     phase, or None where the fused tick does not apply (a non-planar model, a QP allocation)."""
@@ -365,12 +378,8 @@ def _fused_tick_spec(exo, phase: Phase, params, g: ARCGains, dt: float):
     if tree is None:
         return None
     k = len(phase.independent)
-    contacts = {c.frame for c in phase.contacts}
-    double_flat = {"l_sole", "r_sole"} <= contacts
-    mode = g.allocation
-    if mode == "auto":
-        mode = "square" if k == 6 else ("ratio" if double_flat else "qp")
-    if g.contact is not None and k < 6:
+    mode, double_flat = _allocation_mode(phase, g.allocation, g.contact)
+    if mode == "contact":
         return None  # contact-aware allocation: the QP, around the compiled kernels
     if mode == "square" and k == 6:
         code, geo = _ka.MODE_SQUARE, [0] * 5
@@ -416,11 +425,8 @@ def _make_allocator(exo, phase: Phase, params, mode: str, contact: ContactAlloca
     from . import allocation
 
     k = len(phase.independent)
-    contacts = {c.frame for c in phase.contacts}
-    double_flat = {"l_sole", "r_sole"} <= contacts
-    if mode == "auto":
-        mode = "square" if k == 6 else ("ratio" if double_flat else "qp")
-    if contact is not None and k < 6:
+    mode, double_flat = _allocation_mode(phase, mode, contact)
+    if mode == "contact":
         return allocation.ContactAwareAllocator(exo, phase, params, contact)
     if mode == "square":
         return lambda red, h, tau_d, q, **_: allocation.allocate_square(red.B, h, tau_d)
