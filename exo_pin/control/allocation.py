@@ -22,9 +22,7 @@ independent coordinates; the six cylinders deliver ``B_r h P_L`` with ``B_r = S^
   default): at a given state the ground wrenches are affine in the cylinder forces,
   ``lambda = lambda_0 + Lambda (h P_L + tau_friction)``
   (:func:`exo_pin.constrained.contact_force_map`), so "every contact's normal force >= a
-  margin" (optionally friction within mu, and in double support a lower bound on the trailing
-  foot's centre of pressure that moves it onto the toe before heel off) are linear rows on
-  P_Ld for :class:`QPAllocator`.
+  margin" (optionally friction within mu) are linear rows on P_Ld for :class:`QPAllocator`.
 
 Why the ratio rows are what they are. With the left sole fixed, the back moves with the left
 joints by ``v_b = J_ubL q'_L``; with the right sole fixed, by ``v_b = J_ubR q'_R``. In double

@@ -60,13 +60,6 @@ class FootSwitchSupervisor:
         rearm_height: with ``human``, a switch released by the human stays open until its
             point has risen above this height [m] (hysteresis: a heel that has just been
             released is still within ``tolerance`` of the ground).
-        contact_forces: with ``human``, the held switches also follow the plant's ground
-            forces (unilateral contact): a flat foot's heel releases only once the wearer's
-            heel is off and the foot's centre of pressure has reached within ``cop_margin``
-            [m] of its toe (the exoskeleton's foot can then roll onto its toe), and a toe
-            contact, or a whole flat foot, releases when its normal force becomes negative
-            (the foot is pulled off the ground). Heel contacts after heel strike do not
-            release by force.
 
     Attributes:
         transitions: (t [s], phase name) of every switch made, in order.
@@ -81,8 +74,6 @@ class FootSwitchSupervisor:
         sequence: Sequence[Phase] | None = None,
         max_skip: int = 2,
         rearm_height: float = 5e-3,
-        contact_forces: bool = False,
-        cop_margin: float = 0.01,
     ):
         self.phases = tuple(phases)
         self.tolerance = _validate.positive("FootSwitchSupervisor.tolerance", tolerance)
@@ -93,10 +84,6 @@ class FootSwitchSupervisor:
         self.max_skip = max_skip
         self.rearm_height = _validate.positive("FootSwitchSupervisor.rearm_height", rearm_height)
         self._armed = [True, True, True, True]
-        self.contact_forces = bool(contact_forces)
-        self.cop_margin = float(cop_margin)
-        #: (t [s], frame, reason) of every release decided by the ground forces.
-        self.force_events: list[tuple[float, str, str]] = []
         self._position: int | None = None
         self.transitions: list[tuple[float, str]] = []
 
@@ -107,9 +94,7 @@ class FootSwitchSupervisor:
         if self.human is None:
             return geometric
         held = plant.phase.foot_switches or (False, False, False, False)
-        human = list(self.human.foot_switches(t))
-        if self.contact_forces and any(held):
-            human = self._force_switches(t, plant, x, held, human)
+        human = self.human.foot_switches(t)
         out = []
         for k, frame in enumerate(SWITCH_FRAMES):
             if held[k]:
@@ -122,39 +107,6 @@ class FootSwitchSupervisor:
             # a disarmed point still closes if it sinks into the ground
             out.append(geometric[k] and (self._armed[k] or height < -self.tolerance))
         return tuple(out)  # type: ignore[return-value]
-
-    def _force_switches(self, t, plant, x, held, human) -> list[bool]:
-        """The held switches' states from the wearer and the plant's ground forces."""
-        from ..constrained import contact_feasibility
-
-        outputs: dict = {}
-        plant.derivative(t, x, np.zeros(6), outputs)  # ground forces do not depend on u
-        report = contact_feasibility(plant.exo, plant.phase, x[plant.layout.q], outputs["dynamics"])
-        out = list(human)
-        for c in report.contacts:
-            prefix = c.frame.split("_")[0]
-            k_heel, k_toe = SWITCH_FRAMES.index(f"{prefix}_heel"), SWITCH_FRAMES.index(f"{prefix}_toe")
-            if c.frame.endswith("sole"):
-                if c.normal_force < 0.0:
-                    out[k_heel] = out[k_toe] = False
-                    self.force_events.append((float(t), c.frame, "pulled"))
-                    continue
-                out[k_toe] = True  # a loaded flat foot keeps its toe down
-                rolled = (
-                    c.cop is not None
-                    and c.cop_range is not None
-                    and c.cop >= c.cop_range[1] - self.cop_margin
-                )
-                out[k_heel] = bool(human[k_heel] or not rolled)
-                if not out[k_heel]:
-                    self.force_events.append((float(t), c.frame, "rolled onto the toe"))
-            elif c.frame.endswith("toe"):
-                out[k_toe] = bool(human[k_toe] and c.normal_force >= 0.0)
-                if human[k_toe] and c.normal_force < 0.0:
-                    self.force_events.append((float(t), c.frame, "pulled"))
-            else:  # a heel after heel strike: held until the foot is flat
-                out[k_heel] = True
-        return out
 
     def phase(self, t: float, plant, x: np.ndarray) -> Phase:
         switches = self.switches(t, plant, x)
