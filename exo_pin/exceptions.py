@@ -270,7 +270,7 @@ class SimulationInterrupted(SimulationError):
 
 class TerminationSignal(KeyboardInterrupt):
     """SIGTERM or SIGHUP arrived (``exo-pin`` turns them into this exception, see
-    :mod:`exo_pin.interrupts`). It is a KeyboardInterrupt, not an ExoPinError, on purpose: code
+    :mod:`exo_pin.cli_guard`). It is a KeyboardInterrupt, not an ExoPinError, on purpose: code
     that catches ``Exception`` (a run recording its own failure) must let it through, and every
     place that stops cleanly on Ctrl-C (the simulator keeping its log, a pool cancelling its
     tasks) stops the same way on SIGTERM.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import pytest
 from phase_states import STANCE, ConstantCommand, consistent_state
@@ -12,6 +14,7 @@ from exo_pin import hydraulics as hy
 from exo_pin import phases as P
 from exo_pin import sim
 from exo_pin.control import JointPDController
+from exo_pin.exceptions import TerminationSignal
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +39,11 @@ class Scripted(ConstantCommand):
         if t >= self.t_bad:
             if self.bad == "nan":
                 return np.full(6, np.nan)
+            if self.bad == "signal_in_compiled_call":  # what numba raises when a handler did
+                try:
+                    raise TerminationSignal(signal.SIGTERM)
+                except TerminationSignal as stop:
+                    raise SystemError("CPUDispatcher returned a result with an exception set") from stop
             raise KeyboardInterrupt
         return self.u
 
@@ -166,6 +174,32 @@ def test_interrupt_keeps_the_log(exo, hyd, tmp_path):
             out_dir=tmp_path,
         )
     _check_partial_log(tmp_path, info.value)
+
+
+def test_a_signal_inside_a_compiled_call_is_an_interrupt_not_a_crash(exo, hyd, tmp_path):
+    """SIGTERM arriving while a numba kernel runs surfaces as a SystemError chained to the
+    TerminationSignal (seen under exo-pin walk): it stops the run like the signal itself, with
+    the log so far, and the exit code says SIGTERM; any other SystemError still propagates."""
+    from exo_pin.cli_guard import exit_code
+
+    plant, x0 = _lsp_plant(exo, hyd)
+    with pytest.raises(sim.SimulationInterrupted) as info:
+        sim.simulate(
+            plant,
+            Scripted(np.zeros(6), 0.003, "signal_in_compiled_call"),
+            x0,
+            sim.SimulationOptions(duration=0.01, progress=False),
+            out_dir=tmp_path,
+        )
+    _check_partial_log(tmp_path, info.value)
+    assert exit_code(info.value) == 143, exit_code(info.value)
+
+    class Broken(ConstantCommand):
+        def step(self, t, measurement):
+            raise SystemError("not an interrupt")
+
+    with pytest.raises(SystemError, match="not an interrupt"):
+        sim.simulate(plant, Broken(np.zeros(6)), x0, sim.SimulationOptions(duration=0.01, progress=False))
 
 
 def test_phase_switch_applies_impact_and_closure(exo, hyd, rng):
