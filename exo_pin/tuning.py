@@ -162,8 +162,9 @@ def select_gains(
             if r is None:
                 return f"missing run at {dict(zip(condition_keys, cond, strict=True))}"
             if r.get("status") != "ok":
-                where = f" with {dict(zip(condition_keys, cond, strict=True))}" if condition_keys else ""
-                return f"faulted{where} at {r.get('failed_at_s', '?')} s"
+                where = ", ".join(f"{k} = {v:g}" for k, v in zip(condition_keys, cond, strict=True))
+                at = _number(r.get("failed_at_s") or "")
+                return f"faulted{' with ' + where if where else ''} at {'?' if math.isnan(at) else f'{at:.4g}'} s"
         return ""
 
     out: dict[str, TuningResult] = {}

@@ -2,7 +2,8 @@
 
     PYTHONPATH=. python scripts/tuning_tables.py OUT_DIR [--figure docs/img/tuning.png]
 
-OUT_DIR holds the four sweeps' output folders (tune_c1, tune_c1_dsp, tune_farc, tune_farc_dsp,
+OUT_DIR holds the six sweeps' output folders (tune_c1, tune_c1_dsp, tune_farc, tune_farc_dsp,
+tune_farc_c1, tune_farc_c1_dsp,
 as written by `exo-pin sweep sweeps/<name>.toml --out OUT_DIR/<name>`). Prints, per sweep and
 controller, the chosen gain set and the ten best candidates with why each is (not) admissible.
 """
@@ -51,6 +52,8 @@ SWEEPS = {
     ),
 }
 SWEEPS["tune_farc_dsp"] = SWEEPS["tune_farc"]
+SWEEPS["tune_farc_c1"] = (["gains.c1_kp", *SWEEPS["tune_farc"][0]], *SWEEPS["tune_farc"][1:])
+SWEEPS["tune_farc_c1_dsp"] = SWEEPS["tune_farc_c1"]
 
 
 def _short(key: str) -> str:
@@ -97,17 +100,48 @@ def main() -> None:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.6))
-        axes = [axes] if len(results) == 1 else list(axes)
-        for ax, (name, (chosen, _keys, margin, scale, unit)) in zip(axes, results.items(), strict=True):
+        columns = min(3, len(results))
+        rows_ = math.ceil(len(results) / columns)
+        fig, axes = plt.subplots(rows_, columns, figsize=(4.4 * columns, 3.6 * rows_), squeeze=False)
+        axes = list(axes.ravel())
+        for ax in axes[len(results) :]:
+            ax.set_visible(False)
+        for ax, (name, (chosen, _keys, margin, scale, unit)) in zip(axes, results.items(), strict=False):
+            drawn = False
+            grid: set[float] = set()
             for ctrl, res in chosen.items():
                 best: dict[float, float] = {}
+                admissible: dict[float, float] = {}
                 for cand in res.candidates:
                     g = cand.gains[margin]
+                    grid.add(g)
                     if math.isfinite(cand.score):
                         best[g] = min(best.get(g, math.inf), cand.score * scale)
+                        if cand.admissible:
+                            admissible[g] = min(admissible.get(g, math.inf), cand.score * scale)
                 xs = sorted(best)
+                if not xs:
+                    ax.text(
+                        0.5,
+                        0.5,
+                        f"{ctrl}: no run completes\nwithout the damper",
+                        ha="center",
+                        va="center",
+                        transform=ax.transAxes,
+                    )
+                    continue
+                drawn = True
                 line = ax.plot(xs, [best[x] for x in xs], "o-", label=f"{ctrl}: best completed run")[0]
+                if admissible:
+                    xa = sorted(admissible)
+                    ax.plot(
+                        xa,
+                        [admissible[x] for x in xa],
+                        "s--",
+                        mfc="none",
+                        color=line.get_color(),
+                        label=f"{ctrl}: best admissible set",
+                    )
                 if res.chosen:
                     ax.plot(
                         [res.chosen.gains[margin]],
@@ -115,13 +149,24 @@ def main() -> None:
                         "*",
                         ms=14,
                         color=line.get_color(),
+                        label=f"{ctrl}: chosen",
                     )
-            ax.set_xscale("log")
-            ax.set_yscale("log")
+            if drawn:
+                from matplotlib.ticker import FixedLocator, NullLocator, ScalarFormatter
+
+                ax.set_xscale("log")
+                ax.set_yscale("log")
+                ax.xaxis.set_major_locator(FixedLocator(sorted(grid)))
+                ax.xaxis.set_major_formatter(ScalarFormatter())
+                ax.xaxis.set_minor_locator(NullLocator())
+                ax.tick_params(axis="x", labelsize=7)
+                ax.legend(fontsize=7)
+            else:
+                ax.set_xticks([])
+                ax.set_yticks([])
             ax.set_xlabel(_short(margin))
             ax.set_ylabel(f"score [{unit}]")
             ax.set_title(name)
-            ax.legend(fontsize=7)
         fig.tight_layout()
         args.figure.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(args.figure, dpi=110)

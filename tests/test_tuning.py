@@ -15,7 +15,7 @@ from exo_pin.sweep.rows import read_results
 from exo_pin.tuning import score_of, select_gains
 
 ROOT = Path(__file__).resolve().parent.parent
-SPECS = ("tune_c1", "tune_c1_dsp", "tune_farc", "tune_farc_dsp")
+SPECS = ("tune_c1", "tune_c1_dsp", "tune_farc", "tune_farc_dsp", "tune_farc_c1", "tune_farc_c1_dsp")
 
 
 def _row(ctrl, kp, kd, damping, status="ok", score=1.0):
@@ -52,7 +52,7 @@ def test_the_criterion_picks_the_best_set_with_a_gain_margin_of_two():
     c1 = res["C1"]
     assert c1.chosen.gains == {"gains.c1_kp": 20.0, "gains.c1_kd": 0.0} and c1.chosen.score == 2.0
     why = {(c.gains["gains.c1_kp"], c.gains["gains.c1_kd"]): c.reason for c in c1.candidates}
-    assert "its neighbour with gains.c1_kp = 80 faulted with {'damping': 100.0}" in why[(40.0, 0.0)]
+    assert "its neighbour with gains.c1_kp = 80 faulted with damping = 100 at 0.3 s" in why[(40.0, 0.0)]
     assert why[(80.0, 0.0)].startswith("faulted") and why[(20.0, 1.0)].startswith("faulted")
     assert why[(10.0, 1.0)].startswith("its neighbour with gains.c1_kp = 20 faulted")
     assert res["C2"].chosen.gains["gains.c1_kp"] == 10.0  # 20 is the top of C2's grid here
@@ -71,7 +71,7 @@ def test_shipped_tuning_specs_load_and_hold_their_margin_gains_doubles(name):
     needs), with intermediate values: no step between neighbours is larger than 1.5x, the same
     refinement for C1's K_p and FARC's K1."""
     spec = S.load_sweep(ROOT / "sweeps" / f"{name}.toml")
-    margin = "gains.c1_kp" if "c1" in name else "gains.farc_K1"
+    margin = "gains.farc_K1" if "farc" in name else "gains.c1_kp"
     grid = spec.parameters[margin]
     assert grid == sorted(grid), grid
     missing = [g for g in grid if 2 * g <= grid[-1] and 2 * g not in grid]
@@ -81,8 +81,14 @@ def test_shipped_tuning_specs_load_and_hold_their_margin_gains_doubles(name):
         k.startswith("gains.") or k == "interface.damping_translational_Ns_per_m" for k in spec.parameters
     )
     if "farc" in name:
-        assert spec.controllers == ("FARC+C1", "FARC+C2")  # the same grid for both: the same effort
         assert spec.parameters["interface.damping_translational_Ns_per_m"] == [0.0, 100.0]
+    if name.startswith("tune_farc_c1"):  # FARC+C2's grid and C1's K_p besides: no less effort
+        assert spec.controllers == ("FARC+C1",)
+        farc_c2 = S.load_sweep(ROOT / "sweeps" / f"{name.replace('_c1', '')}.toml")
+        assert farc_c2.controllers == ("FARC+C2",) and farc_c2.scenario == spec.scenario
+        assert {k: v for k, v in spec.parameters.items() if k != "gains.c1_kp"} == farc_c2.parameters
+        c1 = S.load_sweep(ROOT / "sweeps" / f"{name.replace('farc_', '')}.toml").parameters["gains.c1_kp"]
+        assert set(spec.parameters["gains.c1_kp"]) <= set(c1), "C1's K_p inside FARC+C1: values of C1's grid"
 
 
 def test_the_margin_neighbour_is_the_double_not_the_next_grid_value():
@@ -160,3 +166,55 @@ def test_a_stated_rule_excludes_sets_whose_runs_complete():
     assert res.chosen.gains["gains.c1_kp"] == 20.0
     why = {c.gains["gains.c1_kp"]: c.reason for c in res.candidates}
     assert why[40.0] == "above a bound"
+
+
+def _tuning_tables():
+    """scripts/tuning_tables.py (its SWEEPS and stated rules), imported from its file."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("tuning_tables", ROOT / "scripts" / "tuning_tables.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _preset_values(controller: str, phase: str) -> dict[str, float]:
+    """The presets' gains of one controller and phase, keyed as the sweeps' columns."""
+    from exo_pin.control.presets import GAINS, LOW_LEVEL_OF_FARC_C1
+
+    key = "DSP" if phase == "DSP" else "default"
+    g = GAINS[controller][key]
+    if controller == "C1":
+        values = {"gains.c1_kp": g.kp[0], "gains.c1_ki": g.ki[0], "gains.c1_kd": g.kd[0]}
+        if phase != "DSP":
+            values["gains.c1_flow_feedforward"] = g.flow_feedforward
+        return values
+    values = {
+        "gains.farc_K1": g.K1[0],
+        "gains.farc_gamma": g.gamma[0],
+        "gains.farc_differentiator_bandwidth_rad_s": g.differentiator_bandwidth,
+    }
+    if controller == "FARC+C1":
+        values["gains.c1_kp"] = GAINS[LOW_LEVEL_OF_FARC_C1][key].kp[0]
+    return values
+
+
+@pytest.mark.parametrize("name", SPECS)
+def test_the_presets_are_the_committed_sweeps_choices(name):
+    """control/presets.py holds what the criterion chooses on docs/tuning/<name>/results.csv
+    (the chosen set, or for a controller with none admissible, the longest-running fallback),
+    so the documented procedure and the shipped gains cannot drift apart."""
+    tables = _tuning_tables()
+    keys, margin, conditions, _scale, _unit = tables.SWEEPS[name]
+    rule = tables.farc_rule if "farc" in name else (tables.c1_dsp_rule if name == "tune_c1_dsp" else None)
+    _, rows = read_results(ROOT / "docs" / "tuning" / name / "results.csv")
+    chosen = select_gains(rows, gain_keys=keys, margin_key=margin, condition_keys=conditions, rule=rule)
+    phase = "DSP" if name.endswith("_dsp") else "LSP"
+    expected = {"tune_c1": "C1", "tune_c1_dsp": "C1", "tune_farc": "FARC+C2", "tune_farc_dsp": "FARC+C2"}
+    assert set(chosen) == {expected.get(name, "FARC+C1")}
+    for controller, result in chosen.items():
+        picked = (result.chosen or result.fallback).gains
+        preset = _preset_values(controller, phase)
+        assert {k: float(v) for k, v in picked.items()} == preset, (
+            f"{name}: {controller} {phase} presets {preset} but the sweep chooses {dict(picked)}"
+        )

@@ -45,7 +45,7 @@ File layout (``scenarios/set2_lsp.toml``; units are in the key names)::
 
     [gains]                        # optional: controller gains for this phase (tuning sweeps),
     c1_kp = 40.0                   # each replacing the preset for every joint / component:
-    farc_K1 = 100.0                # c1_kp, c1_ki, c1_kd, c1_vf, c1_flow_feedforward,
+    farc_K1 = 140.0                # c1_kp, c1_ki, c1_kd, c1_vf, c1_flow_feedforward,
                                    # c1_velocity_filter_hz, farc_K1, farc_gamma,
                                    # farc_differentiator_bandwidth_rad_s (GainsSpec)
 

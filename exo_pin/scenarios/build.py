@@ -67,7 +67,7 @@ def gain_overrides(scenario: Scenario) -> dict | None:
     C1 (also FARC+C1's low level) and every component of FARC+C1 and FARC+C2."""
     import dataclasses
 
-    from ..control.presets import GAINS
+    from ..control.presets import GAINS, LOW_LEVEL_OF_FARC_C1
 
     g = scenario.gains.given() if scenario.gains is not None else {}
     if not g:
@@ -80,8 +80,9 @@ def gain_overrides(scenario: Scenario) -> dict | None:
         if f"c1_{field}" in g
     }
     if c1:
-        base = GAINS["C1"].get(key, GAINS["C1"]["default"])
-        out["C1"] = {**GAINS["C1"], key: dataclasses.replace(base, **c1)}
+        for name in ("C1", LOW_LEVEL_OF_FARC_C1):
+            base = GAINS[name].get(key, GAINS[name]["default"])
+            out[name] = {**GAINS[name], key: dataclasses.replace(base, **c1)}
     farc: dict = {}
     if "farc_K1" in g:
         farc["K1"] = (g["farc_K1"],) * 9

@@ -59,10 +59,11 @@ def walk_gain_overrides(
       (6-step walk without it: 485 samples with a negative normal force, down to -185 N, most
       of them in the first milliseconds after a heel strike).
     - FARC+C2 keeps the gains the walk was developed with (K1 = 200 rad/s, the paper's Gamma1,
-      1500 rad/s), not the Sets' tuned ones (docs/tuning.md: K1 = 100, Gamma1 = 1e4). Measured
-      (one step, phase contact): with the tuned gains the back force falls from 16 N to about
-      2 N RMS, but a foot pulls on the ground after a heel strike (normal force down to -32 N,
-      8 infeasible samples; with these: +8.1 N, none); tuning FARC for the walk is open.
+      1500 rad/s), not the Sets' tuned ones (docs/tuning.md: K1 = 140, Gamma1 = 1e4). Measured
+      (one step, phase contact, at the former tuned K1 = 100): with the tuned gains the back
+      force falls from 16 N to about 2 N RMS, but a foot pulls on the ground after a heel
+      strike (normal force down to -32 N, 8 infeasible samples; with these: +8.1 N, none);
+      tuning FARC for the walk is open.
     - ``human_feedforward`` (FARC, :attr:`~exo_pin.control.intent.FARCGains.human_feedforward`):
       0 for the paper's FARC (the phase-locked walk), 1 to remove the lag force K v / K1 with
       the wearer's measured pose.
