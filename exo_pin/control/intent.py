@@ -51,6 +51,7 @@ from ..exceptions import ClosureError, ParameterError
 from ..interface import InterfaceParameters, exo_interaction_state, wrap_angle
 from ..phases import Phase
 from .adaptation import ProjectedEstimate
+from .balance import BalanceReference, BalancingForceReference
 from .controller import ControllerContext, DesiredMotion, Measurement
 from .differentiator import DifferentiatorFactory, StateVariableFilter
 
@@ -132,6 +133,9 @@ class ForceIntentInference:
             have it) — anything else is a ParameterError at reset or at the phase switch.
             ``"reference"``: numpy and Pinocchio. Both agree to round-off (a test holds them
             to 1e-9).
+        balance: beyond the paper: a force reference that keeps the ground wrench feasible
+            (:class:`~exo_pin.control.balance.BalanceReference`); FARC then integrates
+            ``F_hm - F_ref`` instead of F_hm. None (default): the paper's FARC (F_ref = 0).
     """
 
     name = "FARC"
@@ -143,6 +147,7 @@ class ForceIntentInference:
         *,
         differentiator: DifferentiatorFactory | None = None,
         backend: str = "compiled",
+        balance: BalanceReference | None = None,
     ):
         if backend not in BACKENDS:
             raise ParameterError(
@@ -154,6 +159,7 @@ class ForceIntentInference:
         self.interface = interface or InterfaceParameters()
         self.make_differentiator = differentiator or StateVariableFilter
         self._signals: dict[str, np.ndarray] = {}
+        self.balance = BalancingForceReference(balance) if balance is not None else None
 
     def gains_for(self, phase: Phase) -> FARCGains:
         return self._gain_table.get(phase.name, self._gain_table.get("default", FARCGains()))
@@ -189,6 +195,10 @@ class ForceIntentInference:
             self.filter.reset(m.q)
         self.phase = None
         self._enter_phase(context.phase, m, dict(context.contact_targets))
+        if self.balance is not None:
+            self.balance.reset(self.exo, self.dt)
+            self._v_d = np.zeros(9) if v0 is None else np.array(v0, dtype=float)
+            self._a_d = np.zeros(9)
 
     def _enter_phase(
         self, phase: Phase, m: Measurement, targets: Mapping[str, pin.SE3] | None = None
@@ -260,6 +270,21 @@ class ForceIntentInference:
         )
 
     def desired(self, t: float, m: Measurement) -> DesiredMotion:
+        if self.balance is not None:
+            d = self._desired_balanced(t, m)
+            self._v_d, self._a_d = d.v, d.a
+            return d
+        return self._desired(t, m)
+
+    def _desired_balanced(self, t: float, m: Measurement) -> DesiredMotion:
+        """desired() on F_hm - F_ref (:mod:`exo_pin.control.balance`)."""
+        F_ref = self.balance.update(m.q, m.F_hm, m.phase, self._v_d, self._a_d)
+        d = self._desired(t, m._replace(F_hm=np.asarray(m.F_hm, dtype=float) - F_ref))
+        if self._signals is not None:
+            self._signals["force_reference"] = F_ref
+        return d
+
+    def _desired(self, t: float, m: Measurement) -> DesiredMotion:
         if m.phase is not self.phase:
             self._enter_phase(m.phase, m)
         if self._spec is not None:
@@ -339,7 +364,10 @@ class ForceIntentInference:
 
     def signals(self) -> Mapping[str, np.ndarray]:
         if self._signals is None:
-            return {"x_m": self.x_m, "delta1n": self.delta.value, "force_integral": self.x1}
+            out = {"x_m": self.x_m, "delta1n": self.delta.value, "force_integral": self.x1}
+            if self.balance is not None:
+                out["force_reference"] = self.balance.value
+            return out
         return self._signals
 
 

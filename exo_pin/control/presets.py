@@ -127,6 +127,7 @@ def build_controller(
     gains: dict | None = None,
     backend: str = "compiled",
     differentiator: DifferentiatorFactory | None = None,
+    balance=None,
 ):
     """A controller of the comparison.
 
@@ -140,6 +141,8 @@ def build_controller(
         gains: overrides of :data:`GAINS` entries, same layout.
         backend: ``"compiled"`` (default) or ``"reference"`` for FARC and C2 (C1 has one path).
         differentiator: FARC's differentiator factory (default its StateVariableFilter).
+        balance: FARC's force reference (:class:`~exo_pin.control.balance.BalanceReference`,
+            beyond the paper); None: the paper's FARC.
     """
     table = {**GAINS, **(gains or {})}
     if name not in CONTROLLER_NAMES:
@@ -150,7 +153,7 @@ def build_controller(
         high = TrajectoryReference.from_human(human, reference)
     else:
         high = ForceIntentInference(
-            table[name], interface=interface, differentiator=differentiator, backend=backend
+            table[name], interface=interface, differentiator=differentiator, backend=backend, balance=balance
         )
     low_key = name.split("+")[-1]
     low = (

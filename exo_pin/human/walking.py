@@ -106,6 +106,10 @@ class WalkingPattern:
         start_fraction: the right foot's stride fraction at t = 0 [-], in its swing (the
             walk starts in left single support).
         tail_fraction: stride fraction [-] simulated after the last toe off.
+        start_ramp: beyond the clinical gait: the wearer starts at rest in the pose of
+            ``start_fraction`` and reaches the gait's pace over this time [s] (the gait's clock
+            runs at the rate ``smoothstep5(t / start_ramp)``, zero rate and acceleration at
+            t = 0; the walk is ``start_ramp / 2`` longer). 0 (default): the walk starts at pace.
     """
 
     steps: int = 6
@@ -121,6 +125,7 @@ class WalkingPattern:
     swing_lift: float = 0.06
     start_fraction: float = 0.80
     tail_fraction: float = 0.10
+    start_ramp: float = 0.0
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, (int, np.integer)) or self.steps < 1:
@@ -157,6 +162,20 @@ class WalkingPattern:
                 f"({self.stance_fraction}, 1), got {x!r}"
             )
         object.__setattr__(self, "start_fraction", x)
+        x = finite_number("WalkingPattern.start_ramp", self.start_ramp)
+        if x < 0.0:
+            raise ParameterError(f"WalkingPattern.start_ramp: expected a time >= 0 [s], got {x!r}")
+        object.__setattr__(self, "start_ramp", x)
+
+    def clock(self, t):
+        """The gait's clock s(t) [s] at times t [s] (array): t itself without a start ramp;
+        with one, ``s' = smoothstep5(t / start_ramp)``, so ``s = t - start_ramp / 2`` after it."""
+        T = self.start_ramp
+        if T == 0.0:
+            return t
+        u = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
+        ramp = T * u**4 * (u * (u - 3.0) + 2.5)  # the integral of smoothstep5 (u^6 - 3 u^5 + 5/2 u^4)
+        return np.where(u < 1.0, ramp, np.asarray(t, dtype=float) - 0.5 * T)
 
     @property
     def stride_time(self) -> float:
@@ -187,7 +206,7 @@ class WalkingPattern:
     def duration(self) -> float:
         """Length of the walk [s]: to the N-th toe off plus the tail."""
         last_toe_off = 0.5 + 0.5 * self.steps + self.double_support  # right-foot clock
-        return (last_toe_off + self.tail_fraction - self.start_fraction) * self.stride_time
+        return (last_toe_off + self.tail_fraction - self.start_fraction) * self.stride_time + 0.5 * self.start_ramp
 
 
 class LegGeometry(NamedTuple):
@@ -350,7 +369,7 @@ class WalkingMotion(GridMotion):
         n = max(2, round(pattern.duration / h) + 1)
         t = np.arange(n) * h
         T = pattern.stride_time
-        sigma_r = pattern.start_fraction + t / T
+        sigma_r = pattern.start_fraction + pattern.clock(t) / T
         sigma_l = sigma_r - 0.5
 
         def clinical_hip(s):  # the swing foot is carried from the clinical pelvis height

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 
 from .. import _validate
 from ..exceptions import ParameterError
+from ..control.balance import BalanceReference
 from ..human import WalkingPattern
 from ..interface import InterfaceParameters
 
@@ -102,6 +103,8 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "point_margin": None,
         "allocation_mu": None,
         "relax": False,
+        "balance": False,
+        "start_ramp": 0.0,
     },
     "unilateral": {
         "dynamic_start": True,
@@ -109,6 +112,8 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "point_margin": 5.0,
         "allocation_mu": 0.7,
         "relax": True,
+        "balance": True,
+        "start_ramp": 0.6,
     },
 }
 
@@ -145,6 +150,10 @@ class WalkParameters:
             forces >= this [N] (:func:`walk_gain_overrides`); None: the plain allocation.
         human_feedforward, point_margin, allocation_mu, relax: the controller's settings of
             :func:`walk_gain_overrides`.
+        balance: FARC's balancing force reference
+            (:class:`~exo_pin.control.balance.BalanceReference`; True: its defaults; False: none).
+        start_ramp: the wearer starts at rest and reaches the gait's pace over this time [s]
+            (:attr:`~exo_pin.human.WalkingPattern.start_ramp`; it replaces the pattern's).
         dynamic_start, human_feedforward, point_margin, allocation_mu, relax: None takes the
             contact model's default (:data:`CONTACT_DEFAULTS`).
     """
@@ -166,6 +175,8 @@ class WalkParameters:
     point_margin: float | None = None
     allocation_mu: float | None = None
     relax: bool | None = None
+    balance: BalanceReference | bool | None = None
+    start_ramp: float | None = None
 
     def __post_init__(self):
         if (
@@ -183,6 +194,18 @@ class WalkParameters:
         for name, value in CONTACT_DEFAULTS[self.contact].items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
+        ramp = self.start_ramp
+        if isinstance(ramp, bool) or not isinstance(ramp, int | float) or not (math.isfinite(ramp) and ramp >= 0.0):
+            raise ParameterError(f"WalkParameters.start_ramp: expected a time >= 0 [s], got {ramp!r}")
+        if not isinstance(self.pattern, WalkingPattern):
+            raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
+        object.__setattr__(self, "pattern", replace(self.pattern, start_ramp=float(ramp)))
+        if self.balance is True:
+            object.__setattr__(self, "balance", BalanceReference())
+        if not (self.balance is False or isinstance(self.balance, BalanceReference)):
+            raise ParameterError(
+                f"WalkParameters.balance: expected a BalanceReference, True, False or None, got {self.balance!r}"
+            )
         if not isinstance(self.pattern, WalkingPattern):
             raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
         for name in (

@@ -108,6 +108,7 @@ def run_walk(
             human_feedforward=p.human_feedforward,
         ),
         differentiator=BumplessFilter.factory(p.blend_time),
+        balance=p.balance or None,
     )
     if unilateral:
         supervisor = ContactSwitchSupervisor(sequence=WALKING_SEQUENCE, max_skip=1, wearer=human)
@@ -153,6 +154,9 @@ def run_walk(
         metrics["contact_events"] = [[round(t, 6), name] for t, name in plant.contact_events]
         metrics["penetration_max_m"] = plant.penetration_max
         metrics["unmodelled_switch_patterns"] = [[round(t, 6), list(k)] for t, k in supervisor.unmodelled]
+    balance = getattr(controller.high, "balance", None)
+    if balance is not None:
+        metrics["balance_reference"] = {"infeasible": balance.infeasible, "relaxed": balance.relaxed}
     metrics["allocation_contact_fallbacks"] = getattr(controller.low, "contact_fallbacks", {})
     metrics["parameters"] = {
         "pattern": {k: getattr(p.pattern, k) for k in p.pattern.__dataclass_fields__},

@@ -1,0 +1,206 @@
+"""A feasible interaction-force reference for FARC: the straps carry the balancing wrench.
+
+Beyond the paper. FARC (:mod:`exo_pin.control.intent`) drives the interaction forces to
+zero, so the exoskeleton follows the wearer's motion exactly; on feet that can tip and slide
+(:mod:`exo_pin.contact`) that is not enough: the exoskeleton's own masses move as the wearer
+does, not as a balanced body would, and the ground moment this motion needs puts the centre
+of pressure behind the heel or beyond the toe in single support (measured on the ideal walk:
+up to 39 N of interaction force are needed to keep it under the foot). A real foot then
+tips. :class:`BalancingForceReference` gives FARC a force reference F_ref instead of 0: the
+smallest force on one interaction component (default the back's x) with which the motion
+the controller asks for leaves the ground wrench feasible.
+
+At fixed motion (q, v, a) the floating-base rows of the dynamics (M a + C v + G = B tau +
+J_hm^T F_hm + J_c^T lambda, DESIGN.md section 4) hold no actuator:
+
+    rnea(q, v, a)[base] = sum_points J_p[base]^T f_p + J_hm[base]^T F_hm,
+
+so the ground forces f_p of the points the phase has down (a flat foot: heel and toe) and the
+interaction force are tied by three linear rows whatever the cylinders do. Per sample a
+small QP (proxsuite, warm-started) solves
+
+    min  f^2 + eps |f_p|^2   s.t.  the three base rows, with F_hm = the measured wrench except
+                                   the chosen component, which is f,
+         each point's normal force >= normal_margin, |f_t| <= mu f_n, |f| <= max_force,
+
+with (q, v, a) the measured configuration and the desired velocity and acceleration (FARC's
+own differentiator output of the previous sample). When the margins make it infeasible it is
+solved at zero margin; when that fails too, the last reference is kept (``infeasible``
+counts those samples). The reference goes through a critically damped second-order filter
+(``bandwidth``) so that FARC's desired motion stays smooth: x_m moves by K_f F_ref.
+
+FARC then integrates F_hm - F_ref instead of F_hm (and its wearer feed-forward subtracts
+K_f F_ref), so it settles where the strap carries F_ref.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..exceptions import ParameterError
+
+__all__ = ["BalanceReference", "BalancingForceReference"]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_COMPONENT_NAMES = ("back", "l_cuff", "r_cuff")
+
+
+@dataclass(frozen=True)
+class BalanceReference:
+    """Settings of :class:`BalancingForceReference` (an option of FARC,
+    :class:`~exo_pin.control.intent.ForceIntentInference`'s ``force_reference``).
+
+    Attributes:
+        normal_margin: each ground point's normal force >= this [N] (a flat foot's heel and
+            toe: the centre of pressure inside the foot by at least margin / F_n of its length).
+        mu: friction coefficient of the reference's cone rows [-] (below the plant's, a margin).
+        bandwidth: of the critically damped second-order filter on the reference [rad/s].
+        component: the interaction component that carries the reference, an index into F_hm
+            (0..8: back, l_cuff, r_cuff x (x, y, theta)); default 0, the back's x.
+        max_force: |F_ref| bound [N or N m].
+    """
+
+    normal_margin: float = 20.0
+    mu: float = 0.6
+    bandwidth: float = 40.0
+    component: int = 0
+    max_force: float = 80.0
+
+    def __post_init__(self):
+        for name in ("normal_margin", "mu", "bandwidth", "max_force"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise ParameterError(f"BalanceReference.{name}: expected a finite number, got {value!r}")
+        if self.normal_margin < 0.0:
+            raise ParameterError(
+                f"BalanceReference.normal_margin: expected a number >= 0 [N], got {self.normal_margin!r}"
+            )
+        for name in ("mu", "bandwidth", "max_force"):
+            if getattr(self, name) <= 0.0:
+                raise ParameterError(f"BalanceReference.{name}: expected a positive number, got {getattr(self, name)!r}")
+        if isinstance(self.component, bool) or not isinstance(self.component, int) or not 0 <= self.component < 9:
+            raise ParameterError(f"BalanceReference.component: expected an integer in 0..8, got {self.component!r}")
+
+
+class BalancingForceReference:
+    """The per-sample reference of :class:`BalanceReference` (module docstring).
+
+    Args:
+        settings: :class:`BalanceReference`.
+
+    Attributes:
+        value: the filtered reference F_ref [N, N m], shape (9,) (one non-zero component).
+        target: the last QP solution (before the filter) [N].
+        infeasible: samples where even the zero-margin QP was infeasible (reference kept).
+        relaxed: samples solved at zero margin.
+    """
+
+    def __init__(self, settings: BalanceReference | None = None):
+        self.settings = settings or BalanceReference()
+        self.value = np.zeros(9)
+        self.target = 0.0
+        self.infeasible = 0
+        self.relaxed = 0
+
+    def reset(self, exo, dt: float) -> None:
+        """Start a run on the controller's model ``exo`` with sampling period ``dt`` [s]."""
+        self.exo, self.dt = exo, float(dt)
+        self.data = exo.model.createData()
+        self._hm = [exo.frame_id(name) for name in _COMPONENT_NAMES]
+        self._points = {
+            name: exo.frame_id(name) for name in ("l_heel", "l_toe", "r_heel", "r_toe") if exo.model.existFrame(name)
+        }
+        self._qps: dict[int, object] = {}
+        self._phase = None
+        self.value = np.zeros(9)
+        self._y = self._yd = 0.0
+        self.target = 0.0
+        self.infeasible = self.relaxed = 0
+
+    def _phase_points(self, phase) -> list[int]:
+        """Frame ids of the ground points the phase has down (a flat sole: its heel and toe)."""
+        ids = []
+        for c in phase.contacts:
+            frame = c.frame
+            if frame.endswith("_sole"):
+                side = frame[0]
+                ids += [self._points[f"{side}_heel"], self._points[f"{side}_toe"]]
+            elif frame in self._points:
+                ids.append(self._points[frame])
+        return ids
+
+    def update(self, q, F_hm, phase, v, a) -> np.ndarray:
+        """F_ref (9,) [N, N m] at the measured q (9,), F_hm (9,) and phase, for the desired
+        velocity v (9,) and acceleration a (9,); advances the filter by one sample."""
+        s = self.settings
+        model, data = self.exo.model, self.data
+        points = self._phase_points(phase)
+        tau = pin.rnea(model, data, q, v, a)  # M a + C v + G
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        Jh = np.vstack([pin.getFrameJacobian(model, data, f, _LWA)[[0, 1, 5], :3] for f in self._hm])  # (9, 3)
+        F = np.asarray(F_hm, dtype=float).copy()
+        F[s.component] = 0.0
+        b = tau[:3] - Jh.T @ F
+        n = len(points)
+        nz = 2 * n + 1
+        A = np.empty((3, nz))
+        for i, fid in enumerate(points):
+            A[:, 2 * i : 2 * i + 2] = pin.getFrameJacobian(model, data, fid, _LWA)[:2, :3].T
+        A[:, -1] = Jh[s.component]
+        target = self._solve(A, b, n, s.normal_margin)
+        if target is None and s.normal_margin > 0.0:
+            target = self._solve(A, b, n, 0.0)
+            self.relaxed += target is not None
+        if target is None:
+            self.infeasible += 1
+            target = self.target
+        self.target = target
+        w, dt = s.bandwidth, self.dt  # critically damped: y'' = w^2 (u - y) - 2 w y'
+        self._yd += dt * (w * w * (target - self._y) - 2.0 * w * self._yd)
+        self._y += dt * self._yd
+        self.value[s.component] = self._y
+        return self.value
+
+    def _solve(self, A, b, n: int, margin: float) -> float | None:
+        """The QP of the module docstring; f, or None when infeasible."""
+        from proxsuite import proxqp
+
+        s = self.settings
+        nz = 2 * n + 1
+        H = np.full(nz, 1e-6)
+        H[-1] = 1.0
+        H = np.diag(2.0 * H)
+        g = np.zeros(nz)
+        C = np.zeros((3 * n + 1, nz))
+        lo = np.full(3 * n + 1, -1e20)
+        hi = np.full(3 * n + 1, 1e20)
+        for i in range(n):
+            C[3 * i, 2 * i + 1] = 1.0  # f_n >= margin
+            lo[3 * i] = margin
+            C[3 * i + 1, 2 * i], C[3 * i + 1, 2 * i + 1] = 1.0, -s.mu  # f_t - mu f_n <= 0
+            hi[3 * i + 1] = 0.0
+            C[3 * i + 2, 2 * i], C[3 * i + 2, 2 * i + 1] = -1.0, -s.mu  # -f_t - mu f_n <= 0
+            hi[3 * i + 2] = 0.0
+        C[-1, -1] = 1.0
+        lo[-1], hi[-1] = -s.max_force, s.max_force
+        key = (n, margin)
+        qp = self._qps.get(key)
+        if qp is None:
+            qp = proxqp.dense.QP(nz, 3, 3 * n + 1)
+            qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.max_iter = 1e-7, 0.0, 200
+            qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            qp.settings.verbose = False
+            qp.init(H, g, A, b, C, lo, hi)
+            self._qps[key] = qp
+        else:
+            qp.update(H, g, A, b, C, lo, hi)
+        qp.solve()
+        if qp.results.info.status != proxqp.PROXQP_SOLVED:
+            self._qps.pop(key, None)
+            return None
+        return float(qp.results.x[-1])
