@@ -64,7 +64,7 @@ class BalanceReference:
         max_force: |F_ref| bound [N or N m].
     """
 
-    normal_margin: float = 20.0
+    normal_margin: float = 40.0
     mu: float = 0.6
     bandwidth: float = 40.0
     component: int = 0
@@ -81,9 +81,17 @@ class BalanceReference:
             )
         for name in ("mu", "bandwidth", "max_force"):
             if getattr(self, name) <= 0.0:
-                raise ParameterError(f"BalanceReference.{name}: expected a positive number, got {getattr(self, name)!r}")
-        if isinstance(self.component, bool) or not isinstance(self.component, int) or not 0 <= self.component < 9:
-            raise ParameterError(f"BalanceReference.component: expected an integer in 0..8, got {self.component!r}")
+                raise ParameterError(
+                    f"BalanceReference.{name}: expected a positive number, got {getattr(self, name)!r}"
+                )
+        if (
+            isinstance(self.component, bool)
+            or not isinstance(self.component, int)
+            or not 0 <= self.component < 9
+        ):
+            raise ParameterError(
+                f"BalanceReference.component: expected an integer in 0..8, got {self.component!r}"
+            )
 
 
 class BalancingForceReference:
@@ -112,7 +120,9 @@ class BalancingForceReference:
         self.data = exo.model.createData()
         self._hm = [exo.frame_id(name) for name in _COMPONENT_NAMES]
         self._points = {
-            name: exo.frame_id(name) for name in ("l_heel", "l_toe", "r_heel", "r_toe") if exo.model.existFrame(name)
+            name: exo.frame_id(name)
+            for name in ("l_heel", "l_toe", "r_heel", "r_toe")
+            if exo.model.existFrame(name)
         }
         self._qps: dict[int, object] = {}
         self._phase = None
@@ -142,7 +152,9 @@ class BalancingForceReference:
         tau = pin.rnea(model, data, q, v, a)  # M a + C v + G
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        Jh = np.vstack([pin.getFrameJacobian(model, data, f, _LWA)[[0, 1, 5], :3] for f in self._hm])  # (9, 3)
+        Jh = np.vstack(
+            [pin.getFrameJacobian(model, data, f, _LWA)[[0, 1, 5], :3] for f in self._hm]
+        )  # (9, 3)
         F = np.asarray(F_hm, dtype=float).copy()
         F[s.component] = 0.0
         b = tau[:3] - Jh.T @ F

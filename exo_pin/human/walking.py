@@ -206,7 +206,9 @@ class WalkingPattern:
     def duration(self) -> float:
         """Length of the walk [s]: to the N-th toe off plus the tail."""
         last_toe_off = 0.5 + 0.5 * self.steps + self.double_support  # right-foot clock
-        return (last_toe_off + self.tail_fraction - self.start_fraction) * self.stride_time + 0.5 * self.start_ramp
+        return (
+            last_toe_off + self.tail_fraction - self.start_fraction
+        ) * self.stride_time + 0.5 * self.start_ramp
 
 
 class LegGeometry(NamedTuple):

@@ -6,8 +6,8 @@ import math
 from dataclasses import dataclass, field, replace
 
 from .. import _validate
-from ..exceptions import ParameterError
 from ..control.balance import BalanceReference
+from ..exceptions import ParameterError
 from ..human import WalkingPattern
 from ..interface import InterfaceParameters
 
@@ -95,7 +95,9 @@ def walk_gain_overrides(
 
 #: Per contact model, the walk's defaults of the settings left None in :class:`WalkParameters`:
 #: the phase-locked walk is the paper's set-up (and today's results); the unilateral walk needs
-#: the wearer's pose feed-forward, a start in motion and contact-aware rows in every phase.
+#: the wearer's pose feed-forward, contact-aware rows in every phase, FARC's balancing force
+#: reference (:mod:`exo_pin.control.balance`) and a start from rest (``start_ramp`` [s]: the
+#: dynamic start jolts the stance foot off the ground within 2 ms; docs/walk.md).
 CONTACT_DEFAULTS: dict[str, dict] = {
     "phase": {
         "dynamic_start": False,
@@ -107,7 +109,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "start_ramp": 0.0,
     },
     "unilateral": {
-        "dynamic_start": True,
+        "dynamic_start": False,
         "human_feedforward": 1.0,
         "point_margin": 5.0,
         "allocation_mu": 0.7,
@@ -195,7 +197,11 @@ class WalkParameters:
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         ramp = self.start_ramp
-        if isinstance(ramp, bool) or not isinstance(ramp, int | float) or not (math.isfinite(ramp) and ramp >= 0.0):
+        if (
+            isinstance(ramp, bool)
+            or not isinstance(ramp, int | float)
+            or not (math.isfinite(ramp) and ramp >= 0.0)
+        ):
             raise ParameterError(f"WalkParameters.start_ramp: expected a time >= 0 [s], got {ramp!r}")
         if not isinstance(self.pattern, WalkingPattern):
             raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
