@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from .exceptions import ParameterError, UnknownNameError
 
 __all__ = [
     "ALL_PHASES",
     "DSP",
+    "DSP_LEFT_HEEL_OFF",
+    "DSP_RIGHT_HEEL_OFF",
     "DSP_RIGHT_JOINTS",
     "FLAT",
     "GAIT_SEQUENCE",
@@ -32,6 +34,7 @@ __all__ = [
     "RHS",
     "RSP",
     "RTO",
+    "UNILATERAL_WALKING_SEQUENCE",
     "WALKING_SEQUENCE",
     "Contact",
     "InteractionComponents",
@@ -115,6 +118,10 @@ class Phase:
         independent: indices (into v, 0..nv-1) of the independent coordinates.
         controlled: interaction components the controller regulates (as many as DoF).
         foot_switches: (left heel, left toe, right heel, right toe) pressed in this phase.
+        unloading: beyond the paper, for feet that can lift: ground points (``"l_heel"``, ...)
+            of the locked contacts that the controller unloads in this phase, so that the plant
+            lifts them (a heel off on the unilateral contact, :data:`UNILATERAL_WALKING_SEQUENCE`);
+            () for the paper's phases.
     """
 
     name: str
@@ -123,6 +130,7 @@ class Phase:
     independent: tuple[int, ...]
     controlled: tuple[InteractionComponents, ...] = ()
     foot_switches: tuple[bool, bool, bool, bool] | None = None
+    unloading: tuple[str, ...] = ()
 
     def __post_init__(self):
         if len(set(self.independent)) != len(self.independent):
@@ -245,6 +253,19 @@ ALL_PHASES: tuple[Phase, ...] = (LSP, RHS, DSP, LTO, RSP, LHS, RTO)
 GAIT_SEQUENCE: tuple[Phase, ...] = (LSP, RHS, DSP, LTO, RSP, LHS, DSP, RTO)
 #: The walk's stride: GAIT_SEQUENCE with the trailing leg's joints independent in double support.
 WALKING_SEQUENCE: tuple[Phase, ...] = (LSP, RHS, DSP, LTO, RSP, LHS, DSP_RIGHT_JOINTS, RTO)
+
+#: Double support unloading the trailing heel (the heel off of feet that can lift): DSP's model
+#: and name, with the left (right) heel in :attr:`Phase.unloading`.
+DSP_LEFT_HEEL_OFF = replace(DSP, description="double support, unloading the left heel", unloading=("l_heel",))
+DSP_RIGHT_HEEL_OFF = replace(
+    DSP_RIGHT_JOINTS, description="double support, unloading the right heel", unloading=("r_heel",)
+)
+#: The unilateral walk's stride: WALKING_SEQUENCE with a heel off in each double support: when
+#: the wearer's trailing heel rises the controller unloads the exoskeleton's, and toe off
+#: starts when the plant lifts it (:class:`~exo_pin.control.supervisor.ContactSwitchSupervisor`).
+UNILATERAL_WALKING_SEQUENCE: tuple[Phase, ...] = (
+    LSP, RHS, DSP, DSP_LEFT_HEEL_OFF, LTO, RSP, LHS, DSP_RIGHT_JOINTS, DSP_RIGHT_HEEL_OFF, RTO,
+)  # fmt: skip
 
 
 def phase_by_name(name: str, phases: Sequence[Phase] = ALL_PHASES) -> Phase:

@@ -367,9 +367,9 @@ def test_grid_is_public_and_read_only(lsp_motion):
 
 def test_human_package_exports_its_public_names():
     """exo_pin.human's __all__ is the union of its modules' __all__, each name importable."""
-    from exo_pin.human import gait, motion, reference, walking
+    from exo_pin.human import gait, motion, pattern, reference, walking
 
-    modules = (reference, motion, gait, walking)
+    modules = (reference, motion, gait, pattern, walking)
     assert set(H.__all__) == {name for m in modules for name in m.__all__}
     for m in modules:
         for name in m.__all__:

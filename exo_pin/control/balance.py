@@ -31,6 +31,17 @@ counts those samples). The reference goes through a critically damped second-ord
 
 FARC then integrates F_hm - F_ref instead of F_hm (and its wearer feed-forward subtracts
 K_f F_ref), so it settles where the strap carries F_ref.
+
+Entry blend: a component that becomes controlled at a phase switch (the trailing cuff's angle
+at toe off) may carry a force at that instant (the wearer's foot has turned while the
+exoskeleton's was held flat). FARC's integral (K1 = 200 rad/s in the walk) would close that
+gap within ~5 ms, a ramp of the desired motion that the bumpless differentiator does not
+absorb (measured: the desired knee acceleration went from -24 to 2 300 rad/s^2 within 1.2 ms of
+a toe off, 7.7 N m on the cuff), and FARC's wearer feed-forward steps the rate of the desired
+motion to the wearer's (the wearer's foot is turning, the exoskeleton's starts at rest). So
+the force that component's FARC sees is blended in, ``s(tau / entry_blend) F_hm`` (s the
+quintic smoothstep, zero rate at 0), i.e. its reference is ``(1 - s) F_hm``: at the switch
+FARC's target moves with the exoskeleton's own pose and its correction grows smoothly.
 """
 
 from __future__ import annotations
@@ -62,6 +73,8 @@ class BalanceReference:
         component: the interaction component that carries the reference, an index into F_hm
             (0..8: back, l_cuff, r_cuff x (x, y, theta)); default 0, the back's x.
         max_force: |F_ref| bound [N or N m].
+        entry_blend: how long the force a newly controlled component's FARC sees takes to
+            blend in [s] (module docstring); 0: no entry blend.
     """
 
     normal_margin: float = 40.0
@@ -69,16 +82,18 @@ class BalanceReference:
     bandwidth: float = 40.0
     component: int = 0
     max_force: float = 80.0
+    entry_blend: float = 0.1
 
     def __post_init__(self):
-        for name in ("normal_margin", "mu", "bandwidth", "max_force"):
+        for name in ("normal_margin", "mu", "bandwidth", "max_force", "entry_blend"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 raise ParameterError(f"BalanceReference.{name}: expected a finite number, got {value!r}")
-        if self.normal_margin < 0.0:
-            raise ParameterError(
-                f"BalanceReference.normal_margin: expected a number >= 0 [N], got {self.normal_margin!r}"
-            )
+        for name in ("normal_margin", "entry_blend"):
+            if getattr(self, name) < 0.0:
+                raise ParameterError(
+                    f"BalanceReference.{name}: expected a number >= 0, got {getattr(self, name)!r}"
+                )
         for name in ("mu", "bandwidth", "max_force"):
             if getattr(self, name) <= 0.0:
                 raise ParameterError(
@@ -126,22 +141,24 @@ class BalancingForceReference:
         }
         self._qps: dict[int, object] = {}
         self._phase = None
+        self._rows: set[int] | None = None
+        self._entry: dict[int, list[float]] = {}  # row -> [elapsed time since it became controlled]
         self.value = np.zeros(9)
         self._y = self._yd = 0.0
         self.target = 0.0
         self.infeasible = self.relaxed = 0
 
     def _phase_points(self, phase) -> list[int]:
-        """Frame ids of the ground points the phase has down (a flat sole: its heel and toe)."""
-        ids = []
+        """Frame ids of the ground points the phase has down (a flat sole: its heel and toe),
+        without those it unloads (:attr:`~exo_pin.phases.Phase.unloading`)."""
+        names = []
         for c in phase.contacts:
             frame = c.frame
             if frame.endswith("_sole"):
-                side = frame[0]
-                ids += [self._points[f"{side}_heel"], self._points[f"{side}_toe"]]
+                names += [f"{frame[0]}_heel", f"{frame[0]}_toe"]
             elif frame in self._points:
-                ids.append(self._points[frame])
-        return ids
+                names.append(frame)
+        return [self._points[n] for n in names if n not in phase.unloading]
 
     def update(self, q, F_hm, phase, v, a) -> np.ndarray:
         """F_ref (9,) [N, N m] at the measured q (9,), F_hm (9,) and phase, for the desired
@@ -175,8 +192,29 @@ class BalancingForceReference:
         w, dt = s.bandwidth, self.dt  # critically damped: y'' = w^2 (u - y) - 2 w y'
         self._yd += dt * (w * w * (target - self._y) - 2.0 * w * self._yd)
         self._y += dt * self._yd
+        self.value[:] = 0.0
         self.value[s.component] = self._y
+        self._blend_entries(phase, F_hm)
         return self.value
+
+    def _blend_entries(self, phase, F_hm) -> None:
+        """Add the decaying reference of components that became controlled (module docstring)."""
+        s = self.settings
+        rows = {3 * _COMPONENT_NAMES.index(c.frame) + r for c in phase.controlled for r in c.rows}
+        if self._rows is not None and rows != self._rows and s.entry_blend > 0.0:
+            for r in rows - self._rows:
+                if r != s.component:
+                    self._entry[r] = [0.0, 0.0]
+            for r in list(self._entry):
+                if r not in rows:
+                    del self._entry[r]
+        self._rows = rows
+        for r, entry in list(self._entry.items()):
+            u = min(entry[1] / s.entry_blend, 1.0)
+            self.value[r] += float(F_hm[r]) * (1.0 - u * u * u * (u * (6.0 * u - 15.0) + 10.0))
+            entry[1] += self.dt
+            if u >= 1.0:
+                del self._entry[r]
 
     def _solve(self, A, b, n: int, margin: float) -> float | None:
         """The QP of the module docstring; f, or None when infeasible."""

@@ -50,6 +50,12 @@ class ContactAllocation:
             contact awareness.
         relax_weight: the relaxed QP's weight on staying near the plain allocation, relative
             to missing tau_d by 1 N m [1/N^2 on the normalised forces].
+        unload_samples: in a phase with :attr:`~exo_pin.phases.Phase.unloading` points, the
+            upper bound on each such point's predicted force (a flat foot's heel or toe share,
+            or a point contact's normal force) falls linearly from its value at the phase's
+            first sample to ``-unload_force`` over this many samples [-] (its lower row is
+            dropped), so the load moves off the point smoothly and the plant lifts it.
+        unload_force: the end of that ramp [N] (below 0: the actual force, which lags, crosses 0).
     """
 
     normal_margin: float = 30.0
@@ -57,6 +63,8 @@ class ContactAllocation:
     point_margin: float | None = None
     relax: bool = False
     relax_weight: float = 1e-6
+    unload_samples: int = 300
+    unload_force: float = 10.0
 
     def __post_init__(self):
         if not (math.isfinite(self.normal_margin) and self.normal_margin >= 0.0):
@@ -70,6 +78,18 @@ class ContactAllocation:
         ):
             raise ParameterError(
                 f"ContactAllocation.point_margin: expected a number >= 0 [N] or None, got {self.point_margin!r}"
+            )
+        if (
+            isinstance(self.unload_samples, bool)
+            or not isinstance(self.unload_samples, int)
+            or self.unload_samples < 1
+        ):
+            raise ParameterError(
+                f"ContactAllocation.unload_samples: expected an integer >= 1, got {self.unload_samples!r}"
+            )
+        if not (math.isfinite(self.unload_force) and self.unload_force >= 0.0):
+            raise ParameterError(
+                f"ContactAllocation.unload_force: expected a number >= 0 [N], got {self.unload_force!r}"
             )
         if not (math.isfinite(self.relax_weight) and self.relax_weight > 0.0):
             raise ParameterError(
@@ -122,13 +142,43 @@ class ContactAwareAllocator:
             for c, sl in zip(phase.contacts, pd.slices, strict=True)
             if c.frame in soles and tuple(c.rows) == (0, 1, 5)
         )
+        # unloading points (Phase.unloading): a flat sole's heel or toe share, or a point contact
+        unload = set(phase.unloading)
+        self._unload_share = {
+            sl.start: ("heel" if _point_of(exo, c.frame, "heel") in unload else "toe")
+            for c, sl in zip(phase.contacts, pd.slices, strict=True)
+            if c.frame in soles
+            and tuple(c.rows) == (0, 1, 5)
+            and unload & {_point_of(exo, c.frame, "heel"), _point_of(exo, c.frame, "toe")}
+        }
+        self._unload_point = {
+            sl.start for c, sl in zip(phase.contacts, pd.slices, strict=True) if c.frame in unload
+        }
+        self._unload_start: dict[int, float] = {}
+        self._unload_pending: dict[int, tuple] = {}
+        self._calls = 0
         self._sole_ids = {sl.start: fid for sl, fid in zip(pd.slices, pd.contact_ids, strict=True)}
         self.square = len(phase.independent) == 6
         self._cuffs = None
         self.relaxed_qp = RelaxedAllocation(self.qp.bounds, settings.relax_weight) if settings.relax else None
         self.relaxations = 0
+        self._P_last = None
 
-    def contact_rows(self, h, q, v, F_hm=None, foot_loads=None):
+    def _unload_row(self, key: int, row, value0: float, P_prev):
+        """The row ``value0 + row . P <= bound`` of an unloading point, the bound ramping from its
+        predicted value at the phase's first sample (at that sample's P_Ld: the first sample has
+        no bound) to ``-unload_force``."""
+        s = self.settings
+        if key not in self._unload_start:
+            if P_prev is None:
+                self._unload_pending[key] = (row, value0)
+                return (row, -math.inf, math.inf, 0.0)
+            self._unload_start[key] = value0 + float(row @ P_prev)
+        u = min(self._calls / s.unload_samples, 1.0)
+        bound = (1.0 - u) * self._unload_start[key] - u * s.unload_force
+        return (row, -math.inf, bound - value0, 0.0)
+
+    def contact_rows(self, h, q, v, F_hm=None, foot_loads=None, P_prev=None):
         """``(normal, friction)``: lists of (row (6,) on P [N/N], lower, upper, its margin [N])
         at the state (normal rows: each contact's normal force, and with ``point_margin`` a flat
         foot's heel and toe shares; friction rows with ``mu``)."""
@@ -149,21 +199,30 @@ class ContactAwareAllocator:
         G = Lam * h  # lambda = lam0 + G P
         inf = math.inf
         normal, friction = [], []
-        if s.point_margin is not None:
-            for start, (x_h, x_t) in self._flat:  # heel, toe shares of a flat foot's F_n (local frame)
-                R = self.exo.data.oMf[self._sole_ids[start]].rotation
-                cth, sth = float(R[0, 0]), float(R[1, 0])
-                n0 = -sth * lam0[start] + cth * lam0[start + 1]
-                nG = -sth * G[start] + cth * G[start + 1]
-                toe0 = (lam0[start + 2] - x_h * n0) / (x_t - x_h)
-                toeG = (G[start + 2] - x_h * nG) / (x_t - x_h)
-                normal.append((toeG, s.point_margin - toe0, inf, s.point_margin))
-                normal.append((nG - toeG, s.point_margin - (n0 - toe0), inf, s.point_margin))
+        self._calls += 1
+        for start, (x_h, x_t) in self._flat:  # heel, toe shares of a flat foot's F_n (local frame)
+            unload = self._unload_share.get(start)
+            if s.point_margin is None and unload is None:
+                continue
+            R = self.exo.data.oMf[self._sole_ids[start]].rotation
+            cth, sth = float(R[0, 0]), float(R[1, 0])
+            n0 = -sth * lam0[start] + cth * lam0[start + 1]
+            nG = -sth * G[start] + cth * G[start + 1]
+            toe0 = (lam0[start + 2] - x_h * n0) / (x_t - x_h)
+            toeG = (G[start + 2] - x_h * nG) / (x_t - x_h)
+            for name, row, value0 in (("toe", toeG, toe0), ("heel", nG - toeG, n0 - toe0)):
+                if name == unload:
+                    normal.append(self._unload_row(start, row, value0, P_prev))
+                elif s.point_margin is not None:
+                    normal.append((row, s.point_margin - value0, inf, s.point_margin))
         for start, fid in self._rows:
             R = self.exo.data.oMf[fid].rotation
             cth, sth = float(R[0, 0]), float(R[1, 0])
             n0 = -sth * lam0[start] + cth * lam0[start + 1]
             nG = -sth * G[start] + cth * G[start + 1]
+            if start in self._unload_point:
+                normal.append(self._unload_row(start, nG, n0, P_prev))
+                continue
             normal.append((nG, s.normal_margin - n0, inf, s.normal_margin))
             if s.mu is not None:
                 t0 = cth * lam0[start] + sth * lam0[start + 1]
@@ -173,7 +232,15 @@ class ContactAwareAllocator:
         return normal, friction
 
     def __call__(self, red, h, tau_d, q, *, v, F_hm=None, foot_loads=None, **_) -> np.ndarray:
-        normal, friction = self.contact_rows(h, q, v, F_hm, foot_loads)
+        P = self._allocate(red, h, tau_d, q, v, F_hm, foot_loads)
+        self._P_last = P
+        for key, (row, value0) in self._unload_pending.items():  # the unloading ramps start here
+            self._unload_start[key] = value0 + float(row @ P)
+        self._unload_pending.clear()
+        return P
+
+    def _allocate(self, red, h, tau_d, q, v, F_hm, foot_loads) -> np.ndarray:
+        normal, friction = self.contact_rows(h, q, v, F_hm, foot_loads, self._P_last)
         # the row sets tried, strictest first: all rows; without friction; the normal rows at
         # zero margin (forces that only just push)
         levels = [normal + friction] if friction else []
@@ -219,6 +286,12 @@ class ContactAwareAllocator:
             return P
         self.fallbacks += 1
         return P_plain
+
+
+def _point_of(exo, sole: str, point: str) -> str:
+    """The name of a sole's heel or toe frame (``"l_sole"``, ``"heel"`` -> ``"l_heel"``)."""
+    side = next((foot for foot, frame in exo.sole_frames.items() if frame == sole), None)
+    return f"{ {'left': 'l', 'right': 'r'}.get(side, '') }_{point}"
 
 
 def _stack(rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -160,6 +160,11 @@ class ContactSwitchSupervisor:
     (such a point stays released until the exoskeleton's point has left the ground); a free
     point reads the exoskeleton's switch alone (a heel strike or a foot flat is the
     exoskeleton's own contact, even when it comes before the wearer's).
+    A sequence phase with :attr:`~exo_pin.phases.Phase.unloading` points and the current
+    phase's switch pattern (:data:`exo_pin.phases.UNILATERAL_WALKING_SEQUENCE`'s heel offs)
+    changes that for its points: when the wearer lifts them the supervisor moves to that phase
+    (the controller unloads the exoskeleton's points) and leaves them pressed until the plant
+    lifts them, which gives the next phase's pattern.
 
     Args:
         phases: the phases whose patterns are recognised (without ``sequence``).
@@ -208,17 +213,33 @@ class ContactSwitchSupervisor:
                 self._wearer_pressed = [False] * len(key)
                 self._released = [False] * len(key)
             out = []
+            unloading = self._unloading_next()
+            keep = {
+                _POINT_INDEX[name]
+                for name in self.current.unloading + (unloading.unloading if unloading else ())
+            }
             for j, (a, w, h) in enumerate(zip(key, wearer, held, strict=True)):
                 if not a:  # the exoskeleton's point is off the ground: a later contact is new
                     self._released[j] = False
                 if h and w:
                     self._wearer_pressed[j] = True
-                if h and self._wearer_pressed[j] and not w:  # the wearer lifted a held point
+                if (
+                    h and self._wearer_pressed[j] and not w and j not in keep
+                ):  # the wearer lifted a held point
                     self._released[j] = True
                 if not h:
                     self._wearer_pressed[j] = False
                 out.append(a and not self._released[j])
             key = tuple(out)
+            if unloading is not None and all(
+                self._wearer_pressed[_POINT_INDEX[name]] and not wearer[_POINT_INDEX[name]]
+                for name in unloading.unloading
+            ):  # the wearer lifted the points the next phase unloads: unload the exoskeleton's
+                self._position = (self._position + 1) % len(self.sequence)
+                self.current = unloading
+                self.transitions.append((float(t), unloading.name))
+                self._last_pattern = tuple(key)
+                return unloading
         if key == self.current.foot_switches:
             self._last_pattern = key
             return self.current
@@ -250,6 +271,25 @@ class ContactSwitchSupervisor:
         self.current = found
         self.transitions.append((float(t), found.name))
         return found
+
+    def _unloading_next(self) -> Phase | None:
+        """The sequence's next phase when it unloads points of the current pattern, else None."""
+        if self.sequence is None:
+            return None
+        seq = self.sequence
+        if self._position is None or seq[self._position] is not self.current:
+            matches = [k for k, p in enumerate(seq) if p is self.current]
+            if not matches:
+                return None
+            self._position = matches[0]
+        nxt = seq[(self._position + 1) % len(seq)]
+        if nxt.unloading and nxt.foot_switches == self.current.foot_switches:
+            return nxt
+        return None
+
+
+#: Index of a ground point in the foot-switch tuple (left heel, left toe, right heel, right toe).
+_POINT_INDEX = {"l_heel": 0, "l_toe": 1, "r_heel": 2, "r_toe": 3}
 
 
 class ScheduleSupervisor:

@@ -10,14 +10,17 @@ the two foot cuffs, which load the exoskeleton through the interface springs
   kinematics with the stance contacts fixed, on a uniform time grid (:class:`GridMotion`);
 - :mod:`~exo_pin.human.gait` -- :class:`GaitReference`: the clinical walking gait from the
   Fourier series in ``exo_pin/data/gait_winter_fourier.csv``;
-- :mod:`~exo_pin.human.walking` -- :class:`WalkingPattern`, :class:`WalkingMotion`: N steps
-  of that gait adapted to the exoskeleton's phases.
+- :mod:`~exo_pin.human.pattern` -- :class:`WalkingPattern`: the walk's parameters (steps,
+  pace, the gait's adaptations, the start ramp);
+- :mod:`~exo_pin.human.walking` -- :class:`WalkingMotion`: N steps of that gait adapted to
+  the exoskeleton's phases.
 """
 
 from __future__ import annotations
 
 from .gait import GAIT_JOINTS, GaitReference, foot_angle_from_gait_angles, joints_from_gait_angles
 from .motion import DEFAULT_STANCE_TARGETS, GridMotion, HumanKnots, HumanMotion, HumanSample
+from .pattern import WalkingPattern
 from .reference import PAPER_SINUSOIDS, JointReference, JointTrajectory, SinusoidReference, paper_reference
 from .walking import (
     FLAT_FOOT,
@@ -27,7 +30,6 @@ from .walking import (
     TOE,
     LegGeometry,
     WalkingMotion,
-    WalkingPattern,
 )
 
 __all__ = [

@@ -33,6 +33,7 @@ def walk_gain_overrides(
     allocation_mu: float | None = None,
     relax: bool = False,
     human_feedforward: float = 0.0,
+    heel_strike_K4: float | None = None,
 ) -> dict:
     """The walk's override of :data:`exo_pin.control.presets.GAINS`: C2 runs its single-support
     set (the paper's LSP gains, K2 = 40, K3 = 100, K4 = 100) in every phase, with
@@ -64,6 +65,12 @@ def walk_gain_overrides(
       (one step, phase contact): with the tuned gains the back force falls from 16 N to about
       2 N RMS, but a foot pulls on the ground after a heel strike (normal force down to -32 N,
       8 infeasible samples; with these: +8.1 N, none); tuning FARC for the walk is open.
+    - ``heel_strike_K4``: with a value, C2's load-force gain in heel strike (RHS, LHS) [1/s]. On
+      feet that can lift (the unilateral walk) the new heel's load follows the allocation with
+      the pressure loop's lag (K4 = 100: 10 ms) and unloads again before it arrives (measured:
+      36 N of a predicted 85 N when the allocation moved on, the heel lifted 8 ms after the
+      strike and the phase bounced RHS/LSP four times); K4 = 200 there lands it (RHS -> DSP
+      once). 300 made the stance foot roll onto its toe.
     - ``human_feedforward`` (FARC, :attr:`~exo_pin.control.intent.FARCGains.human_feedforward`):
       0 for the paper's FARC (the phase-locked walk), 1 to remove the lag force K v / K1 with
       the wearer's measured pose.
@@ -79,8 +86,11 @@ def walk_gain_overrides(
             normal_margin=normal_force_margin, mu=allocation_mu, point_margin=point_margin, relax=relax
         )
     gains = replace(ARCGains.paper("LSP"), contact=contact, impact_observer=True)
+    c2 = {"DSP": gains, "default": gains}
+    if heel_strike_K4 is not None:
+        c2.update({name: replace(gains, K4=float(heel_strike_K4)) for name in ("RHS", "LHS")})
     out: dict = {
-        "C2": {"DSP": gains, "default": gains},
+        "C2": c2,
         "FARC+C1": dict(GAINS["FARC+C1"]),
         "FARC+C2": {
             phase: replace(FARCGains.paper(name, "C2"), K1=(200.0,) * 9, differentiator_bandwidth=1500.0)
@@ -107,6 +117,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "relax": False,
         "balance": False,
         "start_ramp": 0.0,
+        "heel_strike_K4": 0.0,
     },
     "unilateral": {
         "dynamic_start": False,
@@ -116,6 +127,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "relax": True,
         "balance": True,
         "start_ramp": 0.6,
+        "heel_strike_K4": 200.0,
     },
 }
 
@@ -154,6 +166,8 @@ class WalkParameters:
             :func:`walk_gain_overrides`.
         balance: FARC's balancing force reference
             (:class:`~exo_pin.control.balance.BalanceReference`; True: its defaults; False: none).
+        heel_strike_K4: C2's K4 in heel strike [1/s] (:func:`walk_gain_overrides`); 0: the
+            other phases' (K4 = 100).
         start_ramp: the wearer starts at rest and reaches the gait's pace over this time [s]
             (:attr:`~exo_pin.human.WalkingPattern.start_ramp`; it replaces the pattern's).
         dynamic_start, human_feedforward, point_margin, allocation_mu, relax: None takes the
@@ -179,6 +193,7 @@ class WalkParameters:
     relax: bool | None = None
     balance: BalanceReference | bool | None = None
     start_ramp: float | None = None
+    heel_strike_K4: float | None = None
 
     def __post_init__(self):
         if (
@@ -206,6 +221,9 @@ class WalkParameters:
         if not isinstance(self.pattern, WalkingPattern):
             raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
         object.__setattr__(self, "pattern", replace(self.pattern, start_ramp=float(ramp)))
+        k4 = self.heel_strike_K4
+        if isinstance(k4, bool) or not isinstance(k4, int | float) or not (math.isfinite(k4) and k4 >= 0.0):
+            raise ParameterError(f"WalkParameters.heel_strike_K4: expected a gain >= 0 [1/s], got {k4!r}")
         if self.balance is True:
             object.__setattr__(self, "balance", BalanceReference())
         if not (self.balance is False or isinstance(self.balance, BalanceReference)):

@@ -17,7 +17,7 @@ from ..human import WalkingMotion
 from ..human.wearer import WearerLoad
 from ..hydraulics import HydraulicParameters
 from ..model import ExoModel
-from ..phases import WALKING_SEQUENCE, phase_by_name
+from ..phases import UNILATERAL_WALKING_SEQUENCE, WALKING_SEQUENCE, phase_by_name
 from ..results import summary_metrics, write_json
 from .metrics import contact_geometry, contact_metrics, feasibility, feasibility_unilateral, walk_metrics
 from .parameters import WalkParameters, walk_gain_overrides
@@ -106,12 +106,13 @@ def run_walk(
             allocation_mu=p.allocation_mu,
             relax=p.relax,
             human_feedforward=p.human_feedforward,
+            heel_strike_K4=p.heel_strike_K4 or None,
         ),
         differentiator=BumplessFilter.factory(p.blend_time),
         balance=p.balance or None,
     )
     if unilateral:
-        supervisor = ContactSwitchSupervisor(sequence=WALKING_SEQUENCE, max_skip=1, wearer=human)
+        supervisor = ContactSwitchSupervisor(sequence=UNILATERAL_WALKING_SEQUENCE, max_skip=1, wearer=human)
     else:
         supervisor = FootSwitchSupervisor(
             tolerance=p.switch_tolerance, human=human, sequence=WALKING_SEQUENCE, max_skip=1

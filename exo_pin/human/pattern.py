@@ -1,0 +1,158 @@
+"""The wearer's walk as parameters: :class:`WalkingPattern` (steps, pace, the gait's
+adaptations to the exoskeleton's phases, the start ramp); :class:`exo_pin.human.WalkingMotion`
+builds the motion from it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _validate
+from ..exceptions import ParameterError
+from .reference import finite_number
+
+__all__ = ["WalkingPattern"]
+
+
+@dataclass(frozen=True)
+class WalkingPattern:
+    """The human's walk: N steps of the clinical gait adapted to the exoskeleton's phases.
+
+    Timing is per foot on its own stride clock ``sigma`` (0 at its heel strike, 1 at the next).
+    With ``D = stance_fraction - 1/2`` the double-support window, each foot goes through
+
+    ===========================  =========  ==========================================
+    sigma                        state      contact (exoskeleton phase while the other
+                                            foot is flat)
+    ===========================  =========  ==========================================
+    [0, a D]                     heel       heel point fixed, foot rotates toe-down (RHS/LHS)
+    [a D, 1/2 + (a + b) D]       flat       sole fixed and level (LSP/RSP, DSP)
+    [1/2 + (a + b) D, 1/2 + D]   toe        toe point fixed, heel rises (LTO/RTO)
+    [1/2 + D, 1]                 swing      free (RSP/LSP of the other foot)
+    ===========================  =========  ==========================================
+
+    with ``a = heel_fraction``, ``b = flat_fraction``, so the other foot's heel strike (its
+    sigma = 0 at this foot's 1/2) is followed by RHS -> DSP -> LTO -> single support, the
+    exoskeleton's gait sequence (DESIGN.md section 4).
+
+    Attributes:
+        steps: number of steps N (heel strike, double support, toe off each), >= 1.
+        step_length: distance between consecutive footprints [m].
+        cadence: steps per minute [1/min]; the stride time is ``120 / cadence`` [s].
+        stance_fraction: stance as a fraction of the stride [-] (Winter: 0.609); toe off at it.
+        heel_fraction, flat_fraction: shares of the double-support window spent on the
+            heel pivot and flat on both feet [-]; the toe pivot takes the rest.
+        heel_strike_angle: foot angle at heel strike (toe up) [rad].
+        toe_off_angle: foot angle at toe off (heel up) [rad].
+        min_knee_flexion: smallest knee flexion of either leg [rad] (the pelvis is lowered
+            until it holds; a straight knee is a closure singularity in double support).
+        swing_scale: scale of the swing foot's excursion from the straight footprint-to-
+            footprint path [-] (1 = the clinical excursion).
+        swing_lift: extra swing clearance [m], a bump ``16 u^2 (1 - u)^2`` added to the height.
+        start_fraction: the right foot's stride fraction at t = 0 [-], in its swing (the
+            walk starts in left single support).
+        tail_fraction: stride fraction [-] simulated after the last toe off.
+        start_ramp: beyond the clinical gait: the wearer starts at rest in the pose of
+            ``start_fraction`` and reaches the gait's pace over this time [s] (the gait's clock
+            runs at the rate ``smoothstep5(t / start_ramp)``, zero rate and acceleration at
+            t = 0; the walk is ``start_ramp / 2`` longer). 0 (default): the walk starts at pace.
+    """
+
+    steps: int = 6
+    step_length: float = 0.35
+    cadence: float = 55.0
+    stance_fraction: float = 0.609
+    heel_fraction: float = 0.4
+    flat_fraction: float = 0.2
+    heel_strike_angle: float = 0.1
+    toe_off_angle: float = 0.1
+    min_knee_flexion: float = 0.35
+    swing_scale: float = 0.5
+    swing_lift: float = 0.06
+    start_fraction: float = 0.80
+    tail_fraction: float = 0.10
+    start_ramp: float = 0.0
+
+    def __post_init__(self):
+        if isinstance(self.steps, bool) or not isinstance(self.steps, (int, np.integer)) or self.steps < 1:
+            raise ParameterError(f"WalkingPattern.steps: expected an integer >= 1, got {self.steps!r}")
+        object.__setattr__(self, "steps", int(self.steps))
+        for name in ("step_length", "cadence", "heel_strike_angle", "toe_off_angle", "min_knee_flexion"):
+            object.__setattr__(self, name, _validate.positive(f"WalkingPattern.{name}", getattr(self, name)))
+        for name in ("swing_lift",):
+            x = finite_number(f"WalkingPattern.{name}", getattr(self, name))
+            if x < 0.0:
+                raise ParameterError(f"WalkingPattern.{name}: expected >= 0, got {x!r}")
+            object.__setattr__(self, name, x)
+        fractions = {
+            "stance_fraction": (0.5, 1.0),
+            "heel_fraction": (0.0, 1.0),
+            "flat_fraction": (0.0, 1.0),
+            "swing_scale": (0.0, 2.0),
+            "tail_fraction": (0.0, 0.3),
+        }
+        for name, (lo, hi) in fractions.items():
+            x = finite_number(f"WalkingPattern.{name}", getattr(self, name))
+            if not lo < x < hi:
+                raise ParameterError(f"WalkingPattern.{name}: expected a value in ({lo}, {hi}), got {x!r}")
+            object.__setattr__(self, name, x)
+        if self.heel_fraction + self.flat_fraction >= 1.0:
+            raise ParameterError(
+                "WalkingPattern: heel_fraction + flat_fraction must be < 1 (the toe pivot needs time), "
+                f"got {self.heel_fraction} + {self.flat_fraction}"
+            )
+        x = finite_number("WalkingPattern.start_fraction", self.start_fraction)
+        if not self.stance_fraction < x < 1.0:
+            raise ParameterError(
+                f"WalkingPattern.start_fraction: expected a value in the right swing "
+                f"({self.stance_fraction}, 1), got {x!r}"
+            )
+        object.__setattr__(self, "start_fraction", x)
+        x = finite_number("WalkingPattern.start_ramp", self.start_ramp)
+        if x < 0.0:
+            raise ParameterError(f"WalkingPattern.start_ramp: expected a time >= 0 [s], got {x!r}")
+        object.__setattr__(self, "start_ramp", x)
+
+    def clock(self, t):
+        """The gait's clock s(t) [s] at times t [s] (array): t itself without a start ramp;
+        with one, ``s' = smoothstep5(t / start_ramp)``, so ``s = t - start_ramp / 2`` after it."""
+        T = self.start_ramp
+        if T == 0.0:
+            return t
+        u = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
+        ramp = T * u**4 * (u * (u - 3.0) + 2.5)  # the integral of smoothstep5 (u^6 - 3 u^5 + 5/2 u^4)
+        return np.where(u < 1.0, ramp, np.asarray(t, dtype=float) - 0.5 * T)
+
+    @property
+    def stride_time(self) -> float:
+        """Stride period [s] (two steps)."""
+        return 120.0 / self.cadence
+
+    @property
+    def speed(self) -> float:
+        """Mean walking speed [m/s]."""
+        return 2.0 * self.step_length / self.stride_time
+
+    @property
+    def double_support(self) -> float:
+        """Double-support window D = stance_fraction - 1/2 [stride fraction]."""
+        return self.stance_fraction - 0.5
+
+    @property
+    def foot_flat(self) -> float:
+        """Stride fraction of foot flat after heel strike."""
+        return self.heel_fraction * self.double_support
+
+    @property
+    def heel_off(self) -> float:
+        """Stride fraction of heel off."""
+        return 0.5 + (self.heel_fraction + self.flat_fraction) * self.double_support
+
+    @property
+    def duration(self) -> float:
+        """Length of the walk [s]: to the N-th toe off plus the tail."""
+        last_toe_off = 0.5 + 0.5 * self.steps + self.double_support  # right-foot clock
+        return (
+            last_toe_off + self.tail_fraction - self.start_fraction
+        ) * self.stride_time + 0.5 * self.start_ramp
