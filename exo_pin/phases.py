@@ -25,6 +25,8 @@ __all__ = [
     "DSP_LEFT_HEEL_OFF",
     "DSP_RIGHT_HEEL_OFF",
     "DSP_RIGHT_JOINTS",
+    "LEFT_TOE_OFF",
+    "RIGHT_TOE_OFF",
     "FLAT",
     "GAIT_SEQUENCE",
     "LHS",
@@ -260,11 +262,16 @@ DSP_LEFT_HEEL_OFF = replace(DSP, description="double support, unloading the left
 DSP_RIGHT_HEEL_OFF = replace(
     DSP_RIGHT_JOINTS, description="double support, unloading the right heel", unloading=("r_heel",)
 )
-#: The unilateral walk's stride: WALKING_SEQUENCE with a heel off in each double support: when
-#: the wearer's trailing heel rises the controller unloads the exoskeleton's, and toe off
-#: starts when the plant lifts it (:class:`~exo_pin.control.supervisor.ContactSwitchSupervisor`).
+#: Toe off unloading the trailing toe: LTO's (RTO's) model and name with its toe unloading.
+LEFT_TOE_OFF = replace(LTO, description="left toe off, unloading the left toe", unloading=("l_toe",))
+RIGHT_TOE_OFF = replace(RTO, description="right toe off, unloading the right toe", unloading=("r_toe",))
+#: The unilateral walk's stride: WALKING_SEQUENCE with a heel off in each double support and
+#: the toe unloaded at the end of each toe off: when the wearer's trailing heel (toe) rises the
+#: controller unloads the exoskeleton's, and the next phase starts when the plant lifts it
+#: (:class:`~exo_pin.control.supervisor.ContactSwitchSupervisor`).
 UNILATERAL_WALKING_SEQUENCE: tuple[Phase, ...] = (
-    LSP, RHS, DSP, DSP_LEFT_HEEL_OFF, LTO, RSP, LHS, DSP_RIGHT_JOINTS, DSP_RIGHT_HEEL_OFF, RTO,
+    LSP, RHS, DSP, DSP_LEFT_HEEL_OFF, LTO, LEFT_TOE_OFF,
+    RSP, LHS, DSP_RIGHT_JOINTS, DSP_RIGHT_HEEL_OFF, RTO, RIGHT_TOE_OFF,
 )  # fmt: skip
 
 

@@ -177,6 +177,7 @@ class AdaptiveRobustLowLevel:
         self.phase = None
         self._allocator = None
         self._fallbacks: dict[str, int] = {}
+        self._P_Ld_last = None  # across phase switches (the contact-aware allocation's smoothing)
         if m.v is not None:
             self._v_hat = m.v.copy()
         elif context.initial_velocity is not None:
@@ -294,7 +295,10 @@ class AdaptiveRobustLowLevel:
         )  # fmt: skip
         self.delta3.update(z3, dt)
         self._v_hat = v_full
-        P_Ld = self._allocator(red, h, tau_d, q, v=v_full, F_hm=m.F_hm, foot_loads=m.foot_loads)
+        P_Ld = self._allocator(
+            red, h, tau_d, q, v=v_full, F_hm=m.F_hm, foot_loads=m.foot_loads, P_prev=self._P_Ld_last
+        )
+        self._P_Ld_last = P_Ld
         have_prev = self._P_Ld_prev is not None
         prev = self._P_Ld_prev if have_prev else P_Ld
         delta4 = self.delta4.value.copy()
@@ -338,7 +342,10 @@ class AdaptiveRobustLowLevel:
         tau_d = red.M @ a_r + red.C @ v_r + red.G + friction @ v_r - self.delta3.value - JF - g.K3 * z3
         self.delta3.update(z3, dt)
         # -- Eq. 40: allocation
-        P_Ld = self._allocator(red, h, tau_d, q, v=self._v_hat, F_hm=m.F_hm, foot_loads=m.foot_loads)
+        P_Ld = self._allocator(
+            red, h, tau_d, q, v=self._v_hat, F_hm=m.F_hm, foot_loads=m.foot_loads, P_prev=self._P_Ld_last
+        )
+        self._P_Ld_last = P_Ld
         z4 = P_L - P_Ld
         Pdot_Ld = np.zeros(6) if self._P_Ld_prev is None else (P_Ld - self._P_Ld_prev) / dt
         self._P_Ld_prev = P_Ld

@@ -56,6 +56,11 @@ class ContactAllocation:
             first sample to ``-unload_force`` over this many samples [-] (its lower row is
             dropped), so the load moves off the point smoothly and the plant lifts it.
         unload_force: the end of that ramp [N] (below 0: the actual force, which lags, crosses 0).
+        smoothing_samples: with n > 0, in a phase with more cylinders than freedoms the
+            allocation moves from the previous sample's P_Ld (also across a phase switch)
+            towards the QP's solution by 1/n of the difference per sample, keeping tau_d and the
+            rows (:class:`RelaxedAllocation` about that target): the load moves to a new contact
+            over ~n samples instead of at once, which the pressure loop cannot follow. 0: off.
     """
 
     normal_margin: float = 30.0
@@ -65,6 +70,7 @@ class ContactAllocation:
     relax_weight: float = 1e-6
     unload_samples: int = 300
     unload_force: float = 10.0
+    smoothing_samples: int = 0
 
     def __post_init__(self):
         if not (math.isfinite(self.normal_margin) and self.normal_margin >= 0.0):
@@ -86,6 +92,14 @@ class ContactAllocation:
         ):
             raise ParameterError(
                 f"ContactAllocation.unload_samples: expected an integer >= 1, got {self.unload_samples!r}"
+            )
+        if (
+            isinstance(self.smoothing_samples, bool)
+            or not isinstance(self.smoothing_samples, int)
+            or self.smoothing_samples < 0
+        ):
+            raise ParameterError(
+                f"ContactAllocation.smoothing_samples: expected an integer >= 0, got {self.smoothing_samples!r}"
             )
         if not (math.isfinite(self.unload_force) and self.unload_force >= 0.0):
             raise ParameterError(
@@ -161,6 +175,8 @@ class ContactAwareAllocator:
         self.square = len(phase.independent) == 6
         self._cuffs = None
         self.relaxed_qp = RelaxedAllocation(self.qp.bounds, settings.relax_weight) if settings.relax else None
+        self._smoother = RelaxedAllocation(self.qp.bounds, settings.relax_weight)
+        self._level_rows = None
         self.relaxations = 0
         self._P_last = None
 
@@ -231,8 +247,16 @@ class ContactAwareAllocator:
                     friction.append((sign * tG - s.mu * nG, -inf, s.mu * n0 - sign * t0, 0.0))
         return normal, friction
 
-    def __call__(self, red, h, tau_d, q, *, v, F_hm=None, foot_loads=None, **_) -> np.ndarray:
+    def __call__(self, red, h, tau_d, q, *, v, F_hm=None, foot_loads=None, P_prev=None, **_) -> np.ndarray:
+        self._level_rows = None
         P = self._allocate(red, h, tau_d, q, v, F_hm, foot_loads)
+        n = self.settings.smoothing_samples
+        if n and not self.square and P_prev is not None and self._level_rows is not None:
+            target = P_prev + (P - P_prev) / n
+            try:
+                P = self._smoother.solve(red.B, h, tau_d, target, _stack(self._level_rows))
+            except AllocationError:
+                pass  # keep the QP's solution
         self._P_last = P
         for key, (row, value0) in self._unload_pending.items():  # the unloading ramps start here
             self._unload_start[key] = value0 + float(row @ P)
@@ -259,6 +283,7 @@ class ContactAwareAllocator:
                 P = self.qp.solve(red.B, h, tau_d, ratio_rows=ratio, extra_inequalities=_stack(rows)).P_Ld
             except AllocationError:
                 continue
+            self._level_rows = rows
             self.relaxed += level > 0
             margin = self.settings.normal_margin
             self.predicted_min_normal = min(float(r[0] @ P) + margin - r[1] for r in normal)

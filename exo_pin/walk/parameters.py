@@ -34,6 +34,7 @@ def walk_gain_overrides(
     relax: bool = False,
     human_feedforward: float = 0.0,
     heel_strike_K4: float | None = None,
+    allocation_smoothing: int = 0,
 ) -> dict:
     """The walk's override of :data:`exo_pin.control.presets.GAINS`: C2 runs its single-support
     set (the paper's LSP gains, K2 = 40, K3 = 100, K4 = 100) in every phase, with
@@ -70,7 +71,10 @@ def walk_gain_overrides(
       the pressure loop's lag (K4 = 100: 10 ms) and unloads again before it arrives (measured:
       36 N of a predicted 85 N when the allocation moved on, the heel lifted 8 ms after the
       strike and the phase bounced RHS/LSP four times); K4 = 200 there lands it (RHS -> DSP
-      once). 300 made the stance foot roll onto its toe.
+      once), 300 made the stance foot roll onto its toe. With ``allocation_smoothing`` the
+      walk goes further without it (the unilateral default: off).
+    - ``allocation_smoothing`` (samples, :attr:`~exo_pin.control.contact_allocation.ContactAllocation.smoothing_samples`):
+      the overactuated phases' allocation moves towards the QP's solution by 1/n per sample.
     - ``human_feedforward`` (FARC, :attr:`~exo_pin.control.intent.FARCGains.human_feedforward`):
       0 for the paper's FARC (the phase-locked walk), 1 to remove the lag force K v / K1 with
       the wearer's measured pose.
@@ -83,7 +87,11 @@ def walk_gain_overrides(
     contact = None
     if normal_force_margin is not None:
         contact = ContactAllocation(
-            normal_margin=normal_force_margin, mu=allocation_mu, point_margin=point_margin, relax=relax
+            normal_margin=normal_force_margin,
+            mu=allocation_mu,
+            point_margin=point_margin,
+            relax=relax,
+            smoothing_samples=int(allocation_smoothing),
         )
     gains = replace(ARCGains.paper("LSP"), contact=contact, impact_observer=True)
     c2 = {"DSP": gains, "default": gains}
@@ -118,6 +126,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "balance": False,
         "start_ramp": 0.0,
         "heel_strike_K4": 0.0,
+        "allocation_smoothing": 0,
     },
     "unilateral": {
         "dynamic_start": False,
@@ -127,7 +136,8 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "relax": True,
         "balance": True,
         "start_ramp": 0.6,
-        "heel_strike_K4": 200.0,
+        "heel_strike_K4": 0.0,
+        "allocation_smoothing": 50,
     },
 }
 
@@ -166,6 +176,8 @@ class WalkParameters:
             :func:`walk_gain_overrides`.
         balance: FARC's balancing force reference
             (:class:`~exo_pin.control.balance.BalanceReference`; True: its defaults; False: none).
+        allocation_smoothing: samples over which the overactuated phases' allocation moves to
+            the QP's solution (:func:`walk_gain_overrides`); 0: at once.
         heel_strike_K4: C2's K4 in heel strike [1/s] (:func:`walk_gain_overrides`); 0: the
             other phases' (K4 = 100).
         start_ramp: the wearer starts at rest and reaches the gait's pace over this time [s]
@@ -194,6 +206,7 @@ class WalkParameters:
     balance: BalanceReference | bool | None = None
     start_ramp: float | None = None
     heel_strike_K4: float | None = None
+    allocation_smoothing: int | None = None
 
     def __post_init__(self):
         if (

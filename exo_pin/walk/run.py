@@ -107,6 +107,7 @@ def run_walk(
             relax=p.relax,
             human_feedforward=p.human_feedforward,
             heel_strike_K4=p.heel_strike_K4 or None,
+            allocation_smoothing=p.allocation_smoothing,
         ),
         differentiator=BumplessFilter.factory(p.blend_time),
         balance=p.balance or None,
