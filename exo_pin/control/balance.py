@@ -73,6 +73,9 @@ class BalanceReference:
         component: the interaction component that carries the reference, an index into F_hm
             (0..8: back, l_cuff, r_cuff x (x, y, theta)); default 0, the back's x.
         max_force: |F_ref| bound [N or N m].
+        point_contact_margin: the margin [N] on a point contact's normal force (the heel of heel
+            strike, the toe of toe off: the allocation keeps its own margin there; a toe about to
+            be lifted need not carry 40 N).
         entry_blend: how long the force a newly controlled component's FARC sees takes to
             blend in [s] (module docstring); 0: no entry blend.
     """
@@ -83,13 +86,14 @@ class BalanceReference:
     component: int = 0
     max_force: float = 80.0
     entry_blend: float = 0.1
+    point_contact_margin: float = 40.0
 
     def __post_init__(self):
-        for name in ("normal_margin", "mu", "bandwidth", "max_force", "entry_blend"):
+        for name in ("normal_margin", "mu", "bandwidth", "max_force", "entry_blend", "point_contact_margin"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 raise ParameterError(f"BalanceReference.{name}: expected a finite number, got {value!r}")
-        for name in ("normal_margin", "entry_blend"):
+        for name in ("normal_margin", "entry_blend", "point_contact_margin"):
             if getattr(self, name) < 0.0:
                 raise ParameterError(
                     f"BalanceReference.{name}: expected a number >= 0, got {getattr(self, name)!r}"
@@ -148,24 +152,32 @@ class BalancingForceReference:
         self.target = 0.0
         self.infeasible = self.relaxed = 0
 
-    def _phase_points(self, phase) -> list[int]:
+    def _phase_points(self, phase) -> tuple[list[int], np.ndarray]:
         """Frame ids of the ground points the phase has down (a flat sole: its heel and toe),
-        without those it unloads (:attr:`~exo_pin.phases.Phase.unloading`)."""
-        names = []
+        without those it unloads (:attr:`~exo_pin.phases.Phase.unloading`), and their margins
+        (``normal_margin`` on a flat sole's points, ``point_contact_margin`` on a point contact)."""
+        names, margins = [], []
         for c in phase.contacts:
             frame = c.frame
             if frame.endswith("_sole"):
-                names += [f"{frame[0]}_heel", f"{frame[0]}_toe"]
+                pair = [f"{frame[0]}_heel", f"{frame[0]}_toe"]
+                margin = self.settings.normal_margin
             elif frame in self._points:
-                names.append(frame)
-        return [self._points[n] for n in names if n not in phase.unloading]
+                pair, margin = [frame], self.settings.point_contact_margin
+            else:
+                continue
+            for name in pair:
+                if name not in phase.unloading:
+                    names.append(name)
+                    margins.append(margin)
+        return [self._points[n] for n in names], np.array(margins, dtype=float)
 
     def update(self, q, F_hm, phase, v, a) -> np.ndarray:
         """F_ref (9,) [N, N m] at the measured q (9,), F_hm (9,) and phase, for the desired
         velocity v (9,) and acceleration a (9,); advances the filter by one sample."""
         s = self.settings
         model, data = self.exo.model, self.data
-        points = self._phase_points(phase)
+        points, margins = self._phase_points(phase)
         tau = pin.rnea(model, data, q, v, a)  # M a + C v + G
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
@@ -181,9 +193,9 @@ class BalancingForceReference:
         for i, fid in enumerate(points):
             A[:, 2 * i : 2 * i + 2] = pin.getFrameJacobian(model, data, fid, _LWA)[:2, :3].T
         A[:, -1] = Jh[s.component]
-        target = self._solve(A, b, n, s.normal_margin)
-        if target is None and s.normal_margin > 0.0:
-            target = self._solve(A, b, n, 0.0)
+        target = self._solve(A, b, n, margins)
+        if target is None and margins.any():
+            target = self._solve(A, b, n, 0.0 * margins)
             self.relaxed += target is not None
         if target is None:
             self.infeasible += 1
@@ -216,7 +228,7 @@ class BalancingForceReference:
             if u >= 1.0:
                 del self._entry[r]
 
-    def _solve(self, A, b, n: int, margin: float) -> float | None:
+    def _solve(self, A, b, n: int, margin: np.ndarray) -> float | None:
         """The QP of the module docstring; f, or None when infeasible."""
         from proxsuite import proxqp
 
@@ -231,14 +243,14 @@ class BalancingForceReference:
         hi = np.full(3 * n + 1, 1e20)
         for i in range(n):
             C[3 * i, 2 * i + 1] = 1.0  # f_n >= margin
-            lo[3 * i] = margin
+            lo[3 * i] = margin[i]
             C[3 * i + 1, 2 * i], C[3 * i + 1, 2 * i + 1] = 1.0, -s.mu  # f_t - mu f_n <= 0
             hi[3 * i + 1] = 0.0
             C[3 * i + 2, 2 * i], C[3 * i + 2, 2 * i + 1] = -1.0, -s.mu  # -f_t - mu f_n <= 0
             hi[3 * i + 2] = 0.0
         C[-1, -1] = 1.0
         lo[-1], hi[-1] = -s.max_force, s.max_force
-        key = (n, margin)
+        key = (n, margin.any())
         qp = self._qps.get(key)
         if qp is None:
             qp = proxqp.dense.QP(nz, 3, 3 * n + 1)

@@ -58,9 +58,9 @@ class ContactAllocation:
         unload_force: the end of that ramp [N] (below 0: the actual force, which lags, crosses 0).
         smoothing_samples: with n > 0, in a phase with more cylinders than freedoms the
             allocation moves from the previous sample's P_Ld (also across a phase switch)
-            towards the QP's solution by 1/n of the difference per sample, keeping tau_d and the
-            rows (:class:`RelaxedAllocation` about that target): the load moves to a new contact
-            over ~n samples instead of at once, which the pressure loop cannot follow. 0: off.
+            towards the QP's solution by 1/n of the difference per sample: the load moves to a new contact
+            over ~n samples instead of at once, which the pressure loop cannot follow (the
+            forces nearest that target with B_r h P = tau_d exactly and the rows). 0: off.
     """
 
     normal_margin: float = 30.0
@@ -175,7 +175,7 @@ class ContactAwareAllocator:
         self.square = len(phase.independent) == 6
         self._cuffs = None
         self.relaxed_qp = RelaxedAllocation(self.qp.bounds, settings.relax_weight) if settings.relax else None
-        self._smoother = RelaxedAllocation(self.qp.bounds, settings.relax_weight)
+        self._smoother = _NearestAllocation(self.qp.bounds)
         self._level_rows = None
         self.relaxations = 0
         self._P_last = None
@@ -339,6 +339,66 @@ def _sole_offsets(exo, sole: str) -> tuple[float, float]:
     heel = S.actInv(data.oMf[exo.frame_id(f"{prefix}_heel")]).translation[0]
     toe = S.actInv(data.oMf[exo.frame_id(f"{prefix}_toe")]).translation[0]
     return float(heel), float(toe)
+
+
+class _NearestAllocation:
+    """The cylinder forces nearest a target that give exactly ``B_r h P = tau_d`` and keep rows:
+    ``min ||(P - target) / d||^2`` s.t. ``B_r h P = tau_d``, ``l <= C P <= u`` and the force
+    bounds (d their half ranges), one warm-started proxsuite problem per number of rows
+    (:class:`ContactAllocation`'s ``smoothing_samples``)."""
+
+    def __init__(self, bounds):
+        lo, hi = np.asarray(bounds.lower, dtype=float), np.asarray(bounds.upper, dtype=float)
+        self.c, self.d = 0.5 * (hi + lo), 0.5 * (hi - lo)
+        self._qps: dict[tuple[int, int], object] = {}
+
+    def solve(self, B_r, h, tau_d, target, rows) -> np.ndarray:
+        """P_Ld [N] (6,); AllocationError when infeasible."""
+        from proxsuite import proxqp
+
+        c, d = self.c, self.d
+        A = np.asarray(B_r, dtype=float) * (h * d)
+        b = np.asarray(tau_d, dtype=float) - np.asarray(B_r, dtype=float) @ (h * c)
+        scale = np.linalg.norm(A, axis=1)
+        scale[scale == 0.0] = 1.0
+        A, b = A / scale[:, None], b / scale
+        H = 2.0 * np.eye(6)
+        g = -2.0 * (np.asarray(target, dtype=float) - c) / d
+        C0, l0, u0 = rows
+        n_in = len(l0)
+        if n_in:
+            C = np.asarray(C0, dtype=float) * d
+            shift = np.asarray(C0, dtype=float) @ c
+            norms = np.linalg.norm(C, axis=1)
+            norms[norms == 0.0] = 1.0
+            C = C / norms[:, None]
+            lo = np.nan_to_num((np.asarray(l0, dtype=float) - shift) / norms, neginf=-1e20, posinf=1e20)
+            hi = np.nan_to_num((np.asarray(u0, dtype=float) - shift) / norms, neginf=-1e20, posinf=1e20)
+        else:
+            C = lo = hi = None
+        key = (A.shape[0], n_in)
+        qp = self._qps.get(key)
+        box = np.ones(6)
+        if qp is None:
+            qp = proxqp.dense.QP(6, A.shape[0], n_in, True)
+            qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.max_iter = 1e-10, 0.0, 300
+            qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            qp.settings.verbose = False
+            qp.init(H, g, A, b, C, lo, hi, -box, box)
+            self._qps[key] = qp
+        else:
+            qp.update(H, g, A, b, C, lo, hi, -box, box)
+        qp.solve()
+        if qp.results.info.status != proxqp.PROXQP_SOLVED:
+            self._qps.pop(key, None)
+            raise AllocationError(
+                f"nearest allocation: {qp.results.info.status} after {qp.results.info.iter} iterations",
+                tau_d=np.asarray(tau_d),
+                lower=c - d,
+                upper=c + d,
+                status=str(qp.results.info.status),
+            )
+        return c + d * np.asarray(qp.results.x)
 
 
 class RelaxedAllocation:
