@@ -105,7 +105,7 @@ def test_reference_is_filtered_and_counts_infeasible_samples(exo, motion):
     ("field", "value"), [("mu", 0.0), ("bandwidth", -1.0), ("normal_margin", -1.0), ("component", 9)]
 )
 def test_balance_reference_refuses_bad_settings(field, value):
-    with pytest.raises(ParameterError, match=f"BalanceReference.{field}"):
+    with pytest.raises(ParameterError, match=rf"BalanceReference\.{field}"):
         BalanceReference(**{field: value})
 
 

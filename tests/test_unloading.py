@@ -7,6 +7,7 @@ path from the allocation's contact_force_map), the supervisor on scripted switch
 
 from __future__ import annotations
 
+import itertools
 from types import SimpleNamespace
 
 import numpy as np
@@ -53,7 +54,7 @@ def _left_heel_share(exo, params, q, v, h, P, F):
 
 
 def test_unloading_phases_are_their_models_with_points_to_unload():
-    for p in phases.ALL_PHASES + (phases.DSP_RIGHT_JOINTS,):
+    for p in (*phases.ALL_PHASES, phases.DSP_RIGHT_JOINTS):
         assert p.unloading == ()
     for off, base, point in (
         (phases.DSP_LEFT_HEEL_OFF, phases.DSP, "l_heel"),
@@ -108,9 +109,9 @@ def test_allocation_smoothing_moves_one_nth_of_the_way(exo, params):
         )
         target = P_prev + (P_qp - P_prev) / n
         assert np.allclose(P, target, atol=1e-3), (n, P - target)
-    with pytest.raises(ParameterError, match="ContactAllocation.smoothing_samples"):
+    with pytest.raises(ParameterError, match=r"ContactAllocation\.smoothing_samples"):
         al.ContactAllocation(smoothing_samples=-1)
-    with pytest.raises(ParameterError, match="ContactAllocation.unload_samples"):
+    with pytest.raises(ParameterError, match=r"ContactAllocation\.unload_samples"):
         al.ContactAllocation(unload_samples=0)
 
 
@@ -149,7 +150,7 @@ def test_supervisor_unloads_what_the_wearer_lifts_and_moves_on_when_the_plant_li
 def test_entry_blend_hands_a_new_component_its_force_smoothly(exo):
     """A component that becomes controlled (the left cuff's angle, DSP -> LTO) gets the reference
     (1 - s(tau / entry_blend)) F_hm: all its force at the switch, half at mid-blend, none after."""
-    q, v, _ = consistent_state(exo, phases.DSP, np.random.default_rng(0))
+    q, _v, _ = consistent_state(exo, phases.DSP, np.random.default_rng(0))
     dt, blend = 1e-3, 0.02
     ref = BalancingForceReference(BalanceReference(entry_blend=blend))
     ref.reset(exo, dt)
@@ -161,4 +162,4 @@ def test_entry_blend_hands_a_new_component_its_force_smoothly(exo):
     assert values[0] == pytest.approx(F[5], rel=1e-12)
     assert values[10] == pytest.approx(0.5 * F[5], rel=1e-9)  # s(1/2) = 1/2
     assert values[20] == 0.0 and values[-1] == 0.0
-    assert all(abs(a) >= abs(b) for a, b in zip(values, values[1:], strict=False))
+    assert all(abs(a) >= abs(b) for a, b in itertools.pairwise(values))
