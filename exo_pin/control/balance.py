@@ -133,9 +133,13 @@ class BalancingForceReference:
         self.infeasible = 0
         self.relaxed = 0
 
-    def reset(self, exo, dt: float) -> None:
-        """Start a run on the controller's model ``exo`` with sampling period ``dt`` [s]."""
+    def reset(self, exo, dt: float, compliance=None) -> None:
+        """Start a run on the controller's model ``exo`` with sampling period ``dt`` [s] and
+        FARC's nominal interface compliance K_f (9,) [m/N, rad/(N m)] (None: 1e-4, 2e-3)."""
         self.exo, self.dt = exo, float(dt)
+        self.K_f = (
+            np.tile([1e-4, 1e-4, 2e-3], 3) if compliance is None else np.asarray(compliance, dtype=float)
+        )
         self.data = exo.model.createData()
         self._hm = [exo.frame_id(name) for name in _COMPONENT_NAMES]
         self._points = {
@@ -181,9 +185,8 @@ class BalancingForceReference:
         tau = pin.rnea(model, data, q, v, a)  # M a + C v + G
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        Jh = np.vstack(
-            [pin.getFrameJacobian(model, data, f, _LWA)[[0, 1, 5], :3] for f in self._hm]
-        )  # (9, 3)
+        Jfull = np.vstack([pin.getFrameJacobian(model, data, f, _LWA)[[0, 1, 5], :] for f in self._hm])
+        Jh = Jfull[:, :3]  # (9, 3)
         F = np.asarray(F_hm, dtype=float).copy()
         F[s.component] = 0.0
         b = tau[:3] - Jh.T @ F
@@ -206,25 +209,37 @@ class BalancingForceReference:
         self._y += dt * self._yd
         self.value[:] = 0.0
         self.value[s.component] = self._y
-        self._blend_entries(phase, F_hm)
+        self._blend_entries(phase, F_hm, Jfull @ np.asarray(v, dtype=float))
         return self.value
 
-    def _blend_entries(self, phase, F_hm) -> None:
-        """Add the decaying reference of components that became controlled (module docstring)."""
+    def _blend_entries(self, phase, F_hm, velocity) -> None:
+        """Add the entry reference of components that became controlled (module docstring)."""
         s = self.settings
         rows = {3 * _COMPONENT_NAMES.index(c.frame) + r for c in phase.controlled for r in c.rows}
+        data = self.data
+        pose = np.empty(9)
+        for k, fid in enumerate(self._hm):
+            M = data.oMf[fid]
+            pose[3 * k], pose[3 * k + 1] = M.translation[0], M.translation[1]
+            pose[3 * k + 2] = math.atan2(M.rotation[1, 0], M.rotation[0, 0])
         if self._rows is not None and rows != self._rows and s.entry_blend > 0.0:
             for r in rows - self._rows:
                 if r != s.component:
-                    self._entry[r] = [0.0, 0.0]
+                    self._entry[r] = [0.0, float(pose[r]), float(velocity[r])]
             for r in list(self._entry):
                 if r not in rows:
                     del self._entry[r]
         self._rows = rows
         for r, entry in list(self._entry.items()):
-            u = min(entry[1] / s.entry_blend, 1.0)
-            self.value[r] += float(F_hm[r]) * (1.0 - u * u * u * (u * (6.0 * u - 15.0) + 10.0))
-            entry[1] += self.dt
+            tau, x0, v0 = entry
+            u = min(tau / s.entry_blend, 1.0)
+            # FARC's target: (1 - s) (x0 + v0 tau) + s (the wearer's pose), via F_hm - F_ref
+            gap = x0 + v0 * tau - pose[r]
+            if r % 3 == 2:
+                gap = math.remainder(gap, 2.0 * math.pi)
+            weight = 1.0 - u * u * u * (u * (6.0 * u - 15.0) + 10.0)
+            self.value[r] += weight * (float(F_hm[r]) - gap / self.K_f[r])
+            entry[0] += self.dt
             if u >= 1.0:
                 del self._entry[r]
 

@@ -196,7 +196,7 @@ class ForceIntentInference:
         self.phase = None
         self._enter_phase(context.phase, m, dict(context.contact_targets))
         if self.balance is not None:
-            self.balance.reset(self.exo, self.dt)
+            self.balance.reset(self.exo, self.dt, self.K_f)
             self._v_d = np.zeros(9) if v0 is None else np.array(v0, dtype=float)
             self._a_d = np.zeros(9)
 
