@@ -133,7 +133,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "human_feedforward": 1.0,
         "point_margin": 5.0,
         "allocation_mu": 0.7,
-        "relax": True,
+        "relax": False,
         "balance": True,
         "start_ramp": 0.6,
         "heel_strike_K4": 0.0,
