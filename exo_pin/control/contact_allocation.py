@@ -69,7 +69,7 @@ class ContactAllocation:
     relax: bool = False
     relax_weight: float = 1e-6
     unload_samples: int = 300
-    unload_force: float = 10.0
+    unload_force: float = 40.0
     smoothing_samples: int = 0
 
     def __post_init__(self):
