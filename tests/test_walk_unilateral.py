@@ -1,0 +1,70 @@
+"""The unilateral walk (issue 14's acceptance): 4 steps on feet that can lift, tip and slide
+complete, and from the log, in every loaded sample, the ground never pulls, friction stays in
+the cone and the centre of pressure lies between the foot's touching points.
+
+The conditions are recomputed here from the logged ground wrenches (``F_L``, ``F_R``: world-
+aligned, moment about each sole frame), the logged contact states and the heel, toe and sole
+positions by Pinocchio's forward kinematics of the logged q.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from exo_pin.walk import WalkParameters, run_walk
+
+OPEN = 0
+
+
+@pytest.fixture(scope="module")
+def walk4(tmp_path_factory):
+    out = tmp_path_factory.mktemp("uni4")
+    return run_walk(WalkParameters(contact="unilateral").with_steps(4), out_dir=out, progress=False)
+
+
+@pytest.mark.slow
+def test_four_step_unilateral_walk_completes(walk4):
+    m = walk4.metrics
+    assert walk4.error is None, walk4.error
+    assert walk4.completed and m["steps_completed"] == 4 and m["status"] == "complete"
+    assert m["contact_model"] == "unilateral"
+    seq = m["phase_sequence"]
+    # heel offs and toe offs by unloading: DSP followed by DSP, LTO by LTO (RTO by RTO)
+    assert any(a == b == "DSP" for a, b in itertools.pairwise(seq)), seq
+    assert any(a == b == "LTO" for a, b in itertools.pairwise(seq)), seq
+    # the first single support stands flat: no contact event before the first heel strike
+    first_strike = next(t for t, name in m["transitions_s"] if name == "RHS")
+    assert not [e for e in m["contact_events"] if e[0] < first_strike - 1e-9], m["contact_events"][:3]
+
+
+@pytest.mark.slow
+def test_four_step_unilateral_walk_keeps_the_contact_conditions_in_every_loaded_sample(walk4, exo):
+    log, mu = walk4.log, walk4.parameters.mu
+    modes = log["contact_state"]
+    model, data = exo.model, exo.data
+    ids = {n: exo.frame_id(n) for n in ("l_sole", "l_heel", "l_toe", "r_sole", "r_heel", "r_toe")}
+    loaded = 0
+    for k in range(log.n):
+        pin.framesForwardKinematics(model, data, log["q"][k])
+        for side, F in (("l", log["F_L"][k]), ("r", log["F_R"][k])):
+            j = 0 if side == "l" else 2
+            touching = [
+                p for p, on in (("heel", modes[k, j] != OPEN), ("toe", modes[k, j + 1] != OPEN)) if on
+            ]
+            if not touching:
+                assert np.abs(F).max() == 0.0, (k, side, F)
+                continue
+            loaded += 1
+            Fx, Fn, Tz = F
+            assert Fn >= -1e-9, (k, side, F)  # the ground never pulls
+            assert abs(Fx) <= mu * Fn + 1e-9, (k, side, F)  # in the friction cone
+            s = data.oMf[ids[f"{side}_sole"]].translation
+            xs = [data.oMf[ids[f"{side}_{p}"]].translation[0] for p in touching]
+            if Fn > 1e-6:
+                cop = s[0] + (Tz - s[1] * Fx) / Fn  # where the resultant crosses the ground (y = 0)
+                assert min(xs) - 1e-9 <= cop <= max(xs) + 1e-9, (k, side, cop, xs)
+    assert loaded > 0.9 * log.n
