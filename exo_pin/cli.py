@@ -325,7 +325,7 @@ def _add_view_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 #: ``exo-pin walk --contact``'s default (exo_pin.walk.CONTACT_MODELS).
-WALK_CONTACT_DEFAULT = "phase"
+WALK_CONTACT_DEFAULT = "unilateral"
 
 
 def _echo(msg: str) -> None:

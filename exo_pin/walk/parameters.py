@@ -196,7 +196,7 @@ class WalkParameters:
     max_constraint_residual: float = 1e-6
     blend_time: float = 0.1
     normal_force_margin: float | None = NORMAL_FORCE_MARGIN
-    contact: str = "phase"
+    contact: str = "unilateral"
     wearer_mass: float = 0.0
     dynamic_start: bool | None = None
     human_feedforward: float | None = None
