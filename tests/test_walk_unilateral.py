@@ -10,6 +10,7 @@ positions by Pinocchio's forward kinematics of the logged q.
 from __future__ import annotations
 
 import itertools
+from types import SimpleNamespace
 
 import numpy as np
 import pinocchio as pin
@@ -68,3 +69,33 @@ def test_four_step_unilateral_walk_keeps_the_contact_conditions_in_every_loaded_
                 cop = s[0] + (Tz - s[1] * Fx) / Fn  # where the resultant crosses the ground (y = 0)
                 assert min(xs) - 1e-9 <= cop <= max(xs) + 1e-9, (k, side, cop, xs)
     assert loaded > 0.9 * log.n
+
+
+class _Log(SimpleNamespace):
+    """The slice of a SimulationLog contact_metrics reads: n and signals by name."""
+
+    def __getitem__(self, key):
+        return self.signals[key]
+
+
+def test_slip_counts_only_the_sliding_points_displacement():
+    """A left foot pivoting on its sliding toe: the toe slides 1 mm while the heel, in the air,
+    swings 5 mm forward: the stance's slip is 1 mm (the heel's motion is not slip)."""
+    from exo_pin.walk.metrics import contact_metrics
+
+    n = 11
+    states = np.zeros((n, 4))
+    states[:, 1] = 2.0  # left toe sliding, the rest open
+    geometry = np.zeros((n, 6, 2))
+    geometry[:, 2, 0] = np.linspace(0.0, 1e-3, n)  # toe x
+    geometry[:, 1, 0] = np.linspace(-0.27, -0.265, n)  # heel x
+
+    log = _Log(n=n, signals={"contact_state": states, "t": np.arange(n) * 1e-4})
+
+    class _Wearer:
+        def foot_switches(self, t):
+            return (False, True, False, False)
+
+    m = contact_metrics(geometry, log, _Wearer())
+    assert m["slip_per_stance_m"]["left"] == [pytest.approx(1e-3, rel=1e-12)]
+    assert m["slip_per_stance_m"]["right"] == [] and m["slip_max_m"] == pytest.approx(1e-3, rel=1e-12)

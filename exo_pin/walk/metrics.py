@@ -111,7 +111,7 @@ def contact_metrics(geometry: np.ndarray, log, human: WalkingMotion) -> dict:
 
     Returns ``contact_samples`` (per foot with a point on the ground: samples sticking flat,
     sliding, tipped onto the heel or the toe alone), ``slip_per_stance_m`` (per foot, for each
-    stance — a run of samples with a point down — the distance its points slid [m]),
+    stance — a run of samples with a point down — the distance its sliding points slid [m]),
     ``slip_max_m`` [m], and ``unplanned_liftoffs`` (a point of the exoskeleton's that left the
     ground while the wearer's same point was down). ``geometry``: :func:`contact_geometry`.
     """
@@ -129,11 +129,15 @@ def contact_metrics(geometry: np.ndarray, log, human: WalkingMotion) -> dict:
             "tipped_toe": int(((heel == OPEN) & (toe != OPEN)).sum()),
             "samples_down": int(down.sum()),
         }
-        moved = np.abs(np.diff(pos[:, 2 * k : 2 * k + 2], axis=0)).max(axis=1) if log.n > 1 else np.zeros(0)
+        # a sample's slip: the largest displacement of a point that slides over it (a point in
+        # the air moves too when the foot turns about the other: that is not slip)
+        step = np.abs(np.diff(pos[:, 2 * k : 2 * k + 2], axis=0)) if log.n > 1 else np.zeros((0, 2))
+        slid = np.stack([heel == SLIDE, toe == SLIDE], axis=1)[:-1] if log.n > 1 else np.zeros((0, 2), bool)
+        moved = np.where(slid, step, 0.0).max(axis=1) if log.n > 1 else np.zeros(0)
         per = []
         edges = np.diff(np.concatenate(([0], down.astype(np.int8), [0])))
         for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
-            per.append(float(moved[a : max(a, b - 1)][sliding[a : max(a, b - 1)]].sum()))
+            per.append(float(moved[a : max(a, b - 1)].sum()))
         slips[name] = per
     liftoffs = 0
     wearer = np.array([human.foot_switches(float(t)) for t in log["t"]]) if log.n else np.zeros((0, 4), bool)
