@@ -74,8 +74,8 @@ class BalanceReference:
             (0..8: back, l_cuff, r_cuff x (x, y, theta)); default 0, the back's x.
         max_force: |F_ref| bound [N or N m].
         point_contact_margin: the margin [N] on a point contact's normal force (the heel of heel
-            strike, the toe of toe off: the allocation keeps its own margin there; a toe about to
-            be lifted need not carry 40 N).
+            strike, the toe of toe off). Measured: 0 instead of 40 N made the first heel strike
+            fail (the walk stopped at 0.80 s).
         entry_blend: how long the force a newly controlled component's FARC sees takes to
             blend in [s] (module docstring); 0: no entry blend.
     """
