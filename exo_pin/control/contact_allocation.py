@@ -50,6 +50,17 @@ class ContactAllocation:
             contact awareness.
         relax_weight: the relaxed QP's weight on staying near the plain allocation, relative
             to missing tau_d by 1 N m [1/N^2 on the normalised forces].
+        unload_samples: in a phase with :attr:`~exo_pin.phases.Phase.unloading` points, the
+            upper bound on each such point's predicted force (a flat foot's heel or toe share,
+            or a point contact's normal force) falls linearly from its value at the phase's
+            first sample to ``-unload_force`` over this many samples [-] (its lower row is
+            dropped), so the load moves off the point smoothly and the plant lifts it.
+        unload_force: the end of that ramp [N] (below 0: the actual force, which lags, crosses 0).
+        smoothing_samples: with n > 0, in a phase with more cylinders than freedoms the
+            allocation moves from the previous sample's P_Ld (also across a phase switch)
+            towards the QP's solution by 1/n of the difference per sample: the load moves to a new contact
+            over ~n samples instead of at once, which the pressure loop cannot follow (the
+            forces nearest that target with B_r h P = tau_d exactly and the rows). 0: off.
     """
 
     normal_margin: float = 30.0
@@ -57,6 +68,9 @@ class ContactAllocation:
     point_margin: float | None = None
     relax: bool = False
     relax_weight: float = 1e-6
+    unload_samples: int = 300
+    unload_force: float = 40.0
+    smoothing_samples: int = 0
 
     def __post_init__(self):
         if not (math.isfinite(self.normal_margin) and self.normal_margin >= 0.0):
@@ -70,6 +84,26 @@ class ContactAllocation:
         ):
             raise ParameterError(
                 f"ContactAllocation.point_margin: expected a number >= 0 [N] or None, got {self.point_margin!r}"
+            )
+        if (
+            isinstance(self.unload_samples, bool)
+            or not isinstance(self.unload_samples, int)
+            or self.unload_samples < 1
+        ):
+            raise ParameterError(
+                f"ContactAllocation.unload_samples: expected an integer >= 1, got {self.unload_samples!r}"
+            )
+        if (
+            isinstance(self.smoothing_samples, bool)
+            or not isinstance(self.smoothing_samples, int)
+            or self.smoothing_samples < 0
+        ):
+            raise ParameterError(
+                f"ContactAllocation.smoothing_samples: expected an integer >= 0, got {self.smoothing_samples!r}"
+            )
+        if not (math.isfinite(self.unload_force) and self.unload_force >= 0.0):
+            raise ParameterError(
+                f"ContactAllocation.unload_force: expected a number >= 0 [N], got {self.unload_force!r}"
             )
         if not (math.isfinite(self.relax_weight) and self.relax_weight > 0.0):
             raise ParameterError(
@@ -122,13 +156,45 @@ class ContactAwareAllocator:
             for c, sl in zip(phase.contacts, pd.slices, strict=True)
             if c.frame in soles and tuple(c.rows) == (0, 1, 5)
         )
+        # unloading points (Phase.unloading): a flat sole's heel or toe share, or a point contact
+        unload = set(phase.unloading)
+        self._unload_share = {
+            sl.start: ("heel" if _point_of(exo, c.frame, "heel") in unload else "toe")
+            for c, sl in zip(phase.contacts, pd.slices, strict=True)
+            if c.frame in soles
+            and tuple(c.rows) == (0, 1, 5)
+            and unload & {_point_of(exo, c.frame, "heel"), _point_of(exo, c.frame, "toe")}
+        }
+        self._unload_point = {
+            sl.start for c, sl in zip(phase.contacts, pd.slices, strict=True) if c.frame in unload
+        }
+        self._unload_start: dict[int, float] = {}
+        self._unload_pending: dict[int, tuple] = {}
+        self._calls = 0
         self._sole_ids = {sl.start: fid for sl, fid in zip(pd.slices, pd.contact_ids, strict=True)}
         self.square = len(phase.independent) == 6
         self._cuffs = None
         self.relaxed_qp = RelaxedAllocation(self.qp.bounds, settings.relax_weight) if settings.relax else None
+        self._smoother = _NearestAllocation(self.qp.bounds)
+        self._level_rows = None
         self.relaxations = 0
+        self._P_last = None
 
-    def contact_rows(self, h, q, v, F_hm=None, foot_loads=None):
+    def _unload_row(self, key: int, row, value0: float, P_prev):
+        """The row ``value0 + row . P <= bound`` of an unloading point, the bound ramping from its
+        predicted value at the phase's first sample (at that sample's P_Ld: the first sample has
+        no bound) to ``-unload_force``."""
+        s = self.settings
+        if key not in self._unload_start:
+            if P_prev is None:
+                self._unload_pending[key] = (row, value0)
+                return (row, -math.inf, math.inf, 0.0)
+            self._unload_start[key] = value0 + float(row @ P_prev)
+        u = min(self._calls / s.unload_samples, 1.0)
+        bound = (1.0 - u) * self._unload_start[key] - u * s.unload_force
+        return (row, -math.inf, bound - value0, 0.0)
+
+    def contact_rows(self, h, q, v, F_hm=None, foot_loads=None, P_prev=None):
         """``(normal, friction)``: lists of (row (6,) on P [N/N], lower, upper, its margin [N])
         at the state (normal rows: each contact's normal force, and with ``point_margin`` a flat
         foot's heel and toe shares; friction rows with ``mu``)."""
@@ -149,21 +215,30 @@ class ContactAwareAllocator:
         G = Lam * h  # lambda = lam0 + G P
         inf = math.inf
         normal, friction = [], []
-        if s.point_margin is not None:
-            for start, (x_h, x_t) in self._flat:  # heel, toe shares of a flat foot's F_n (local frame)
-                R = self.exo.data.oMf[self._sole_ids[start]].rotation
-                cth, sth = float(R[0, 0]), float(R[1, 0])
-                n0 = -sth * lam0[start] + cth * lam0[start + 1]
-                nG = -sth * G[start] + cth * G[start + 1]
-                toe0 = (lam0[start + 2] - x_h * n0) / (x_t - x_h)
-                toeG = (G[start + 2] - x_h * nG) / (x_t - x_h)
-                normal.append((toeG, s.point_margin - toe0, inf, s.point_margin))
-                normal.append((nG - toeG, s.point_margin - (n0 - toe0), inf, s.point_margin))
+        self._calls += 1
+        for start, (x_h, x_t) in self._flat:  # heel, toe shares of a flat foot's F_n (local frame)
+            unload = self._unload_share.get(start)
+            if s.point_margin is None and unload is None:
+                continue
+            R = self.exo.data.oMf[self._sole_ids[start]].rotation
+            cth, sth = float(R[0, 0]), float(R[1, 0])
+            n0 = -sth * lam0[start] + cth * lam0[start + 1]
+            nG = -sth * G[start] + cth * G[start + 1]
+            toe0 = (lam0[start + 2] - x_h * n0) / (x_t - x_h)
+            toeG = (G[start + 2] - x_h * nG) / (x_t - x_h)
+            for name, row, value0 in (("toe", toeG, toe0), ("heel", nG - toeG, n0 - toe0)):
+                if name == unload:
+                    normal.append(self._unload_row(start, row, value0, P_prev))
+                elif s.point_margin is not None:
+                    normal.append((row, s.point_margin - value0, inf, s.point_margin))
         for start, fid in self._rows:
             R = self.exo.data.oMf[fid].rotation
             cth, sth = float(R[0, 0]), float(R[1, 0])
             n0 = -sth * lam0[start] + cth * lam0[start + 1]
             nG = -sth * G[start] + cth * G[start + 1]
+            if start in self._unload_point:
+                normal.append(self._unload_row(start, nG, n0, P_prev))
+                continue
             normal.append((nG, s.normal_margin - n0, inf, s.normal_margin))
             if s.mu is not None:
                 t0 = cth * lam0[start] + sth * lam0[start + 1]
@@ -172,8 +247,24 @@ class ContactAwareAllocator:
                     friction.append((sign * tG - s.mu * nG, -inf, s.mu * n0 - sign * t0, 0.0))
         return normal, friction
 
-    def __call__(self, red, h, tau_d, q, *, v, F_hm=None, foot_loads=None, **_) -> np.ndarray:
-        normal, friction = self.contact_rows(h, q, v, F_hm, foot_loads)
+    def __call__(self, red, h, tau_d, q, *, v, F_hm=None, foot_loads=None, P_prev=None, **_) -> np.ndarray:
+        self._level_rows = None
+        P = self._allocate(red, h, tau_d, q, v, F_hm, foot_loads)
+        n = self.settings.smoothing_samples
+        if n and not self.square and P_prev is not None and self._level_rows is not None:
+            target = P_prev + (P - P_prev) / n
+            try:
+                P = self._smoother.solve(red.B, h, tau_d, target, _stack(self._level_rows))
+            except AllocationError:
+                pass  # keep the QP's solution
+        self._P_last = P
+        for key, (row, value0) in self._unload_pending.items():  # the unloading ramps start here
+            self._unload_start[key] = value0 + float(row @ P)
+        self._unload_pending.clear()
+        return P
+
+    def _allocate(self, red, h, tau_d, q, v, F_hm, foot_loads) -> np.ndarray:
+        normal, friction = self.contact_rows(h, q, v, F_hm, foot_loads, self._P_last)
         # the row sets tried, strictest first: all rows; without friction; the normal rows at
         # zero margin (forces that only just push)
         levels = [normal + friction] if friction else []
@@ -192,6 +283,7 @@ class ContactAwareAllocator:
                 P = self.qp.solve(red.B, h, tau_d, ratio_rows=ratio, extra_inequalities=_stack(rows)).P_Ld
             except AllocationError:
                 continue
+            self._level_rows = rows
             self.relaxed += level > 0
             margin = self.settings.normal_margin
             self.predicted_min_normal = min(float(r[0] @ P) + margin - r[1] for r in normal)
@@ -221,6 +313,12 @@ class ContactAwareAllocator:
         return P_plain
 
 
+def _point_of(exo, sole: str, point: str) -> str:
+    """The name of a sole's heel or toe frame (``"l_sole"``, ``"heel"`` -> ``"l_heel"``)."""
+    side = next((foot for foot, frame in exo.sole_frames.items() if frame == sole), None)
+    return f"{ {'left': 'l', 'right': 'r'}.get(side, '') }_{point}"
+
+
 def _stack(rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(C (r, 6), l (r,), u (r,)) of rows (row, lower, upper, margin)."""
     if not rows:
@@ -241,6 +339,66 @@ def _sole_offsets(exo, sole: str) -> tuple[float, float]:
     heel = S.actInv(data.oMf[exo.frame_id(f"{prefix}_heel")]).translation[0]
     toe = S.actInv(data.oMf[exo.frame_id(f"{prefix}_toe")]).translation[0]
     return float(heel), float(toe)
+
+
+class _NearestAllocation:
+    """The cylinder forces nearest a target that give exactly ``B_r h P = tau_d`` and keep rows:
+    ``min ||(P - target) / d||^2`` s.t. ``B_r h P = tau_d``, ``l <= C P <= u`` and the force
+    bounds (d their half ranges), one warm-started proxsuite problem per number of rows
+    (:class:`ContactAllocation`'s ``smoothing_samples``)."""
+
+    def __init__(self, bounds):
+        lo, hi = np.asarray(bounds.lower, dtype=float), np.asarray(bounds.upper, dtype=float)
+        self.c, self.d = 0.5 * (hi + lo), 0.5 * (hi - lo)
+        self._qps: dict[tuple[int, int], object] = {}
+
+    def solve(self, B_r, h, tau_d, target, rows) -> np.ndarray:
+        """P_Ld [N] (6,); AllocationError when infeasible."""
+        from proxsuite import proxqp
+
+        c, d = self.c, self.d
+        A = np.asarray(B_r, dtype=float) * (h * d)
+        b = np.asarray(tau_d, dtype=float) - np.asarray(B_r, dtype=float) @ (h * c)
+        scale = np.linalg.norm(A, axis=1)
+        scale[scale == 0.0] = 1.0
+        A, b = A / scale[:, None], b / scale
+        H = 2.0 * np.eye(6)
+        g = -2.0 * (np.asarray(target, dtype=float) - c) / d
+        C0, l0, u0 = rows
+        n_in = len(l0)
+        if n_in:
+            C = np.asarray(C0, dtype=float) * d
+            shift = np.asarray(C0, dtype=float) @ c
+            norms = np.linalg.norm(C, axis=1)
+            norms[norms == 0.0] = 1.0
+            C = C / norms[:, None]
+            lo = np.nan_to_num((np.asarray(l0, dtype=float) - shift) / norms, neginf=-1e20, posinf=1e20)
+            hi = np.nan_to_num((np.asarray(u0, dtype=float) - shift) / norms, neginf=-1e20, posinf=1e20)
+        else:
+            C = lo = hi = None
+        key = (A.shape[0], n_in)
+        qp = self._qps.get(key)
+        box = np.ones(6)
+        if qp is None:
+            qp = proxqp.dense.QP(6, A.shape[0], n_in, True)
+            qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.max_iter = 1e-10, 0.0, 300
+            qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            qp.settings.verbose = False
+            qp.init(H, g, A, b, C, lo, hi, -box, box)
+            self._qps[key] = qp
+        else:
+            qp.update(H, g, A, b, C, lo, hi, -box, box)
+        qp.solve()
+        if qp.results.info.status != proxqp.PROXQP_SOLVED:
+            self._qps.pop(key, None)
+            raise AllocationError(
+                f"nearest allocation: {qp.results.info.status} after {qp.results.info.iter} iterations",
+                tau_d=np.asarray(tau_d),
+                lower=c - d,
+                upper=c + d,
+                status=str(qp.results.info.status),
+            )
+        return c + d * np.asarray(qp.results.x)
 
 
 class RelaxedAllocation:

@@ -145,6 +145,7 @@ def build_controller(
     gains: dict | None = None,
     backend: str = "compiled",
     differentiator: DifferentiatorFactory | None = None,
+    balance=None,
 ):
     """A controller of the comparison.
 
@@ -159,6 +160,8 @@ def build_controller(
             the :data:`LOW_LEVEL_OF_FARC_C1` entry, "C1" when the table has none).
         backend: ``"compiled"`` (default) or ``"reference"`` for FARC and C2 (C1 has one path).
         differentiator: FARC's differentiator factory (default its StateVariableFilter).
+        balance: FARC's force reference (:class:`~exo_pin.control.balance.BalanceReference`,
+            beyond the paper); None: the paper's FARC.
     """
     table = {**GAINS, **(gains or {})}
     if name not in CONTROLLER_NAMES:
@@ -169,7 +172,7 @@ def build_controller(
         high = TrajectoryReference.from_human(human, reference)
     else:
         high = ForceIntentInference(
-            table[name], interface=interface, differentiator=differentiator, backend=backend
+            table[name], interface=interface, differentiator=differentiator, backend=backend, balance=balance
         )
     if name == "C1":
         low = PIDLowLevel(table["C1"])

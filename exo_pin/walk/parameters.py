@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from .. import _validate
+from ..control.balance import BalanceReference
 from ..exceptions import ParameterError
 from ..human import WalkingPattern
 from ..interface import InterfaceParameters
@@ -32,6 +33,8 @@ def walk_gain_overrides(
     allocation_mu: float | None = None,
     relax: bool = False,
     human_feedforward: float = 0.0,
+    heel_strike_K4: float | None = None,
+    allocation_smoothing: int = 0,
 ) -> dict:
     """The walk's override of :data:`exo_pin.control.presets.GAINS`: C2 runs its single-support
     set (the paper's LSP gains, K2 = 40, K3 = 100, K4 = 100) in every phase, with
@@ -64,6 +67,15 @@ def walk_gain_overrides(
       force falls from 16 N to about 2 N RMS, but a foot pulls on the ground after a heel
       strike (normal force down to -32 N, 8 infeasible samples; with these: +8.1 N, none);
       tuning FARC for the walk is open.
+    - ``heel_strike_K4``: with a value, C2's load-force gain in heel strike (RHS, LHS) [1/s]. On
+      feet that can lift (the unilateral walk) the new heel's load follows the allocation with
+      the pressure loop's lag (K4 = 100: 10 ms) and unloads again before it arrives (measured:
+      36 N of a predicted 85 N when the allocation moved on, the heel lifted 8 ms after the
+      strike and the phase bounced RHS/LSP four times); K4 = 200 there lands it (RHS -> DSP
+      once), 300 made the stance foot roll onto its toe. With ``allocation_smoothing`` the
+      walk goes further without it (the unilateral default: off).
+    - ``allocation_smoothing`` (samples, :attr:`~exo_pin.control.contact_allocation.ContactAllocation.smoothing_samples`):
+      the overactuated phases' allocation moves towards the QP's solution by 1/n per sample.
     - ``human_feedforward`` (FARC, :attr:`~exo_pin.control.intent.FARCGains.human_feedforward`):
       0 for the paper's FARC (the phase-locked walk), 1 to remove the lag force K v / K1 with
       the wearer's measured pose.
@@ -76,11 +88,18 @@ def walk_gain_overrides(
     contact = None
     if normal_force_margin is not None:
         contact = ContactAllocation(
-            normal_margin=normal_force_margin, mu=allocation_mu, point_margin=point_margin, relax=relax
+            normal_margin=normal_force_margin,
+            mu=allocation_mu,
+            point_margin=point_margin,
+            relax=relax,
+            smoothing_samples=int(allocation_smoothing),
         )
     gains = replace(ARCGains.paper("LSP"), contact=contact, impact_observer=True)
+    c2 = {"DSP": gains, "default": gains}
+    if heel_strike_K4 is not None:
+        c2.update({name: replace(gains, K4=float(heel_strike_K4)) for name in ("RHS", "LHS")})
     out: dict = {
-        "C2": {"DSP": gains, "default": gains},
+        "C2": c2,
         "FARC+C1": dict(GAINS["FARC+C1"]),
         "FARC+C2": {
             phase: replace(FARCGains.paper(name, "C2"), K1=(200.0,) * 9, differentiator_bandwidth=1500.0)
@@ -95,7 +114,9 @@ def walk_gain_overrides(
 
 #: Per contact model, the walk's defaults of the settings left None in :class:`WalkParameters`:
 #: the phase-locked walk is the paper's set-up (and today's results); the unilateral walk needs
-#: the wearer's pose feed-forward, a start in motion and contact-aware rows in every phase.
+#: the wearer's pose feed-forward, contact-aware rows in every phase, FARC's balancing force
+#: reference (:mod:`exo_pin.control.balance`) and a start from rest (``start_ramp`` [s]: the
+#: dynamic start jolts the stance foot off the ground within 2 ms; docs/walk.md).
 CONTACT_DEFAULTS: dict[str, dict] = {
     "phase": {
         "dynamic_start": False,
@@ -103,13 +124,21 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "point_margin": None,
         "allocation_mu": None,
         "relax": False,
+        "balance": False,
+        "start_ramp": 0.0,
+        "heel_strike_K4": 0.0,
+        "allocation_smoothing": 0,
     },
     "unilateral": {
-        "dynamic_start": True,
+        "dynamic_start": False,
         "human_feedforward": 1.0,
         "point_margin": 5.0,
         "allocation_mu": 0.7,
-        "relax": True,
+        "relax": False,
+        "balance": True,
+        "start_ramp": 0.6,
+        "heel_strike_K4": 0.0,
+        "allocation_smoothing": 50,
     },
 }
 
@@ -146,6 +175,14 @@ class WalkParameters:
             forces >= this [N] (:func:`walk_gain_overrides`); None: the plain allocation.
         human_feedforward, point_margin, allocation_mu, relax: the controller's settings of
             :func:`walk_gain_overrides`.
+        balance: FARC's balancing force reference
+            (:class:`~exo_pin.control.balance.BalanceReference`; True: its defaults; False: none).
+        allocation_smoothing: samples over which the overactuated phases' allocation moves to
+            the QP's solution (:func:`walk_gain_overrides`); 0: at once.
+        heel_strike_K4: C2's K4 in heel strike [1/s] (:func:`walk_gain_overrides`); 0: the
+            other phases' (K4 = 100).
+        start_ramp: the wearer starts at rest and reaches the gait's pace over this time [s]
+            (:attr:`~exo_pin.human.WalkingPattern.start_ramp`; it replaces the pattern's).
         dynamic_start, human_feedforward, point_margin, allocation_mu, relax: None takes the
             contact model's default (:data:`CONTACT_DEFAULTS`).
     """
@@ -160,13 +197,17 @@ class WalkParameters:
     max_constraint_residual: float = 1e-6
     blend_time: float = 0.1
     normal_force_margin: float | None = NORMAL_FORCE_MARGIN
-    contact: str = "phase"
+    contact: str = "unilateral"
     wearer_mass: float = 0.0
     dynamic_start: bool | None = None
     human_feedforward: float | None = None
     point_margin: float | None = None
     allocation_mu: float | None = None
     relax: bool | None = None
+    balance: BalanceReference | bool | None = None
+    start_ramp: float | None = None
+    heel_strike_K4: float | None = None
+    allocation_smoothing: int | None = None
 
     def __post_init__(self):
         if (
@@ -184,6 +225,25 @@ class WalkParameters:
         for name, value in CONTACT_DEFAULTS[self.contact].items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
+        ramp = self.start_ramp
+        if (
+            isinstance(ramp, bool)
+            or not isinstance(ramp, int | float)
+            or not (math.isfinite(ramp) and ramp >= 0.0)
+        ):
+            raise ParameterError(f"WalkParameters.start_ramp: expected a time >= 0 [s], got {ramp!r}")
+        if not isinstance(self.pattern, WalkingPattern):
+            raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
+        object.__setattr__(self, "pattern", replace(self.pattern, start_ramp=float(ramp)))
+        k4 = self.heel_strike_K4
+        if isinstance(k4, bool) or not isinstance(k4, int | float) or not (math.isfinite(k4) and k4 >= 0.0):
+            raise ParameterError(f"WalkParameters.heel_strike_K4: expected a gain >= 0 [1/s], got {k4!r}")
+        if self.balance is True:
+            object.__setattr__(self, "balance", BalanceReference())
+        if not (self.balance is False or isinstance(self.balance, BalanceReference)):
+            raise ParameterError(
+                f"WalkParameters.balance: expected a BalanceReference, True, False or None, got {self.balance!r}"
+            )
         if not isinstance(self.pattern, WalkingPattern):
             raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
         for name in (

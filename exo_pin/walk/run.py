@@ -17,7 +17,7 @@ from ..human import WalkingMotion
 from ..human.wearer import WearerLoad
 from ..hydraulics import HydraulicParameters
 from ..model import ExoModel
-from ..phases import WALKING_SEQUENCE, phase_by_name
+from ..phases import UNILATERAL_WALKING_SEQUENCE, WALKING_SEQUENCE, phase_by_name
 from ..results import summary_metrics, write_json
 from .metrics import contact_geometry, contact_metrics, feasibility, feasibility_unilateral, walk_metrics
 from .parameters import WalkParameters, walk_gain_overrides
@@ -106,11 +106,14 @@ def run_walk(
             allocation_mu=p.allocation_mu,
             relax=p.relax,
             human_feedforward=p.human_feedforward,
+            heel_strike_K4=p.heel_strike_K4 or None,
+            allocation_smoothing=p.allocation_smoothing,
         ),
         differentiator=BumplessFilter.factory(p.blend_time),
+        balance=p.balance or None,
     )
     if unilateral:
-        supervisor = ContactSwitchSupervisor(sequence=WALKING_SEQUENCE, max_skip=1, wearer=human)
+        supervisor = ContactSwitchSupervisor(sequence=UNILATERAL_WALKING_SEQUENCE, max_skip=1, wearer=human)
     else:
         supervisor = FootSwitchSupervisor(
             tolerance=p.switch_tolerance, human=human, sequence=WALKING_SEQUENCE, max_skip=1
@@ -153,6 +156,9 @@ def run_walk(
         metrics["contact_events"] = [[round(t, 6), name] for t, name in plant.contact_events]
         metrics["penetration_max_m"] = plant.penetration_max
         metrics["unmodelled_switch_patterns"] = [[round(t, 6), list(k)] for t, k in supervisor.unmodelled]
+    balance = getattr(controller.high, "balance", None)
+    if balance is not None:
+        metrics["balance_reference"] = {"infeasible": balance.infeasible, "relaxed": balance.relaxed}
     metrics["allocation_contact_fallbacks"] = getattr(controller.low, "contact_fallbacks", {})
     metrics["parameters"] = {
         "pattern": {k: getattr(p.pattern, k) for k in p.pattern.__dataclass_fields__},
