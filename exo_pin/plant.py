@@ -407,10 +407,11 @@ class Plant:
             out = self._compiled.advance(t, t_next, x, u, dt, outputs)
             if out is not None:
                 return out
-        return self._outcome(self.rk4_step(t, x, u, dt, outputs))
+        return self.outcome(self.rk4_step(t, x, u, dt, outputs))
 
-    def _outcome(self, x_next: np.ndarray) -> StepOutcome:
-        """The StepOutcome of a state reached on the reference path (no next wrench)."""
+    def outcome(self, x_next: np.ndarray) -> StepOutcome:
+        """The StepOutcome of a state x_next (n,) reached without the simulator step's kernel
+        (no next wrench): finiteness, pressure range, constraint residuals."""
         L = self.layout
         P1, P2 = x_next[L.P1], x_next[L.P2]
         pos, vel = self.constraint_residual(x_next)
@@ -466,7 +467,7 @@ class Plant:
         ]
         if closed:
             self.penetration_max = max(self.penetration_max, float(-min(heights[closed].min(), 0.0)))
-        return self._outcome(self._enter_contact_state(t + dt, new, x_next, impact=True))
+        return self.outcome(self._enter_contact_state(t + dt, new, x_next, impact=True))
 
     def _enter_contact_state(
         self, t: float, state: ContactState, x: np.ndarray, *, impact: bool

@@ -37,6 +37,7 @@ from typing import Protocol
 import numpy as np
 
 from ._blas import with_limited_blas_threads
+from .compiled_loop import CompiledLoop
 from .control.controller import Controller, ControllerContext, Measurement
 from .exceptions import (
     ConstraintDriftError,
@@ -95,6 +96,8 @@ class SimulationOptions:
         projection_tolerance: drift [m, rad] above which the state is projected back.
         true_velocity: feed the true velocity to the controller (ablation).
         progress: show a progress bar (None: when the run takes more than 2 s of wall time).
+        compiled_loop: run the built-in controllers in the compiled loop where it applies
+            (:mod:`exo_pin.compiled_loop`; the same results); False: the per-step path always.
         tell_initial_velocity: tell the controller the initial velocity
             (:attr:`~exo_pin.control.ControllerContext.initial_velocity`) when the run starts in
             motion, so that its observers start there; False: the controller assumes rest.
@@ -109,6 +112,7 @@ class SimulationOptions:
     true_velocity: bool = False
     progress: bool | None = None
     tell_initial_velocity: bool = True
+    compiled_loop: bool = True
 
     def __post_init__(self):
         for name in ("duration", "dt"):
@@ -201,6 +205,33 @@ class Recorder:
         self._phase_index = {name: k for k, name in enumerate(phase_names)}
         self.log: SimulationLog | None = None
 
+    def _allocate(self, extra_shapes: Mapping[str, tuple[int, ...]]) -> None:
+        signals = {k: np.full((self.n_samples, *s), np.nan) for k, s in STANDARD_SIGNALS.items()}
+        signals["phase"] = np.zeros(self.n_samples, dtype=np.int8)
+        if self.layout.cavitation:
+            signals["void1"] = np.full((self.n_samples, 6), np.nan)
+            signals["void2"] = np.full((self.n_samples, 6), np.nan)
+        for k, shape in extra_shapes.items():
+            signals[k] = np.full((self.n_samples, *shape), np.nan)
+        self.log = SimulationLog(signals, self.phase_names, 0, self.meta)
+
+    def extend(self, rows: Mapping[str, np.ndarray], phase: Phase) -> None:
+        """Append several samples at once (the compiled loop's): ``rows`` maps every signal
+        of :meth:`record`'s (the standard ones and the controller's, in its order) to its
+        samples (r, *shape); ``phase`` is the phase of all of them."""
+        if self.log is None:
+            standard = set(STANDARD_SIGNALS) | {"void1", "void2"}
+            self._allocate({k: val.shape[1:] for k, val in rows.items() if k not in standard})
+        log = self.log
+        k = log.n
+        s = log.signals
+        r = 0
+        for name, val in rows.items():
+            s[name][k : k + len(val)] = val
+            r = len(val)
+        s["phase"][k : k + r] = self._phase_index.get(phase.name, -1)
+        log.n = k + r
+
     def record(
         self,
         t: float,
@@ -215,14 +246,7 @@ class Recorder:
         (t, x) (tau, F_hm, x_h, F_L, F_R), the constraint residual, the phase and the
         controller's signals ``extra``."""
         if self.log is None:
-            signals = {k: np.full((self.n_samples, *s), np.nan) for k, s in STANDARD_SIGNALS.items()}
-            signals["phase"] = np.zeros(self.n_samples, dtype=np.int8)
-            if self.layout.cavitation:
-                signals["void1"] = np.full((self.n_samples, 6), np.nan)
-                signals["void2"] = np.full((self.n_samples, 6), np.nan)
-            for k, val in extra.items():
-                signals[k] = np.full((self.n_samples, *np.shape(val)), np.nan)
-            self.log = SimulationLog(signals, self.phase_names, 0, self.meta)
+            self._allocate({k: np.shape(val) for k, val in extra.items()})
         log, L = self.log, self.layout
         k = log.n
         s = log.signals
@@ -387,16 +411,39 @@ def simulate(
         return err.with_log(log.truncated() if log is not None else None, saved)
 
     bar = _progress_bar(n_steps, options.progress)
+    fast = CompiledLoop.prepare(plant, controller, supervisor, options)
     wall0 = time.perf_counter()
     u = np.zeros(6)
     residual = 0.0
     t = 0.0
     sample = 0
     F_next = None  # the interface wrench at (t, x) when the plant's step computed it
+    step = 0
     try:
-        for step in range(n_steps):
+        while step < n_steps:
             t = step * dt
-            if step % n_ctrl == 0:
+            if fast is not None:  # many steps per compiled call, back here for events
+                stop = fast.run(step, x, u, F_next, residual, sample, recorder, control_phase, bar)
+                step, x, u, F_next, residual, sample = (
+                    stop.step,
+                    stop.x,
+                    stop.u,
+                    stop.F_next,
+                    stop.residual,
+                    stop.sample,
+                )
+                t = step * dt
+                if stop.event == "end":
+                    break
+                if stop.event == "project":
+                    x = plant.project(x)
+                    F_next = None
+                    continue
+                if stop.event == "fault":
+                    checker.check(t + dt, stop.outcome)  # raises
+                    raise AssertionError(f"compiled loop: a fault at t={t:.4f} s that the checker passes")
+                want = stop.want  # "plant": the tick is done, the step is the per-step path's
+            elif step % n_ctrl == 0:
                 F_now = F_next if F_next is not None else plant.interaction(t, x[sq], x[sv])[0]
                 u = np.array(controller.step(t, measure(t, x, F_now)), dtype=float)
                 if u.shape != (6,) or not math.isfinite(u.sum()):
@@ -428,6 +475,7 @@ def simulate(
                     control_phase = new_phase
             if bar is not None:
                 bar.update(1)
+            step += 1
     except SimulationError as err:
         raise fail(err) from None
     except KeyboardInterrupt as stop:  # Ctrl-C, or SIGTERM under exo-pin (TerminationSignal)

@@ -24,6 +24,7 @@ Modules, by concept:
 ``arc``             C2's per-sample arithmetic and its fused tick (Eqs. 39-45)
 ``intent``          FARC's update and its inverse kinematics (Eqs. 36-37)
 ``filters``         the differentiators' steps (FARC's state-variable filter, C1's difference)
+``loop``            the compiled closed loop: the built-in cascades' tick and many plant steps
 =================== ===================================================================
 """
 
@@ -244,6 +245,13 @@ KERNELS: tuple[KernelEntry, ...] = (
     *_tested_by(
         _BLOCKS + "test_compiled_filter_step_matches_the_numpy_update",
         {"filters.filter_step": "exo_pin.control.differentiator.StateVariableFilter.update"},
+    ),
+    *_tested_by(
+        "tests/test_compiled_loop.py::test_compiled_loop_in_every_phase",
+        {
+            "loop.run_steps": "exo_pin.sim.simulate",
+            "loop.cascade_tick": "exo_pin.control.controller.CascadeController",
+        },
     ),
     *_tested_by(
         _FAST + "test_compiled_moment_arm_and_filtered_difference_are_bitwise_numpy",

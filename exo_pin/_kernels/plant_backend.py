@@ -363,18 +363,9 @@ class CompiledPlant:
             return None
         x, u = args
         c = self._cache
-        sim_args = c.get("sim")
+        sim_args = self._sim_arguments()
         if sim_args is None:
-            pl = c["planar"]
-            if pl is None:
-                return self._advance_in_parts(t, t_next, x, u, dt, outputs)
-            tree, fr, _, aux0, F27, _ = pl
-            _, _, _, _, c0, c1, _, W, si, _, _, _, d44, _ = c["ev"]
-            K, xs, _ = c["rk4"]
-            no_grid = np.zeros((1, 9))
-            no_grid.flags.writeable = False  # typed as HumanMotion's read-only grids
-            consts = (tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, K, xs, aux0, np.empty(6), F27)
-            sim_args = c["sim"] = (consts, np.zeros((8, 9)), no_grid, d44, c0, c1)
+            return self._advance_in_parts(t, t_next, x, u, dt, outputs)
         consts, Hh, no_grid, d44, c0, c1 = sim_args
         if c0 >= 0:
             Ts = self._target_matrices(c1, d44)
@@ -419,23 +410,42 @@ class CompiledPlant:
             pos_res, vel_res = residual
         return StepOutcome(out, F_next, finite == 1.0, P_min, P_max, pos_res, vel_res)
 
-    def _advance_in_parts(self, t, t_next, x, u, dt, outputs) -> StepOutcome | None:
-        """advance on the Pinocchio-fed stage: the compiled RK4 step and residual apart."""
-        out = self.rk4_step(t, x, u, dt, outputs)
-        if out is None:
+    def _sim_arguments(self):
+        """(planar_sim_step's 13 last arguments, Hh, a grid stand-in, a 4x4 one, c0, c1), or None."""
+        c = self._cache
+        sim_args = c.get("sim")
+        if sim_args is None:
+            pl = c["planar"]
+            if pl is None:
+                return None
+            tree, fr, _, aux0, F27, _ = pl
+            _, _, _, _, c0, c1, _, W, si, _, _, _, d44, _ = c["ev"]
+            K, xs, _ = c["rk4"]
+            no_grid = np.zeros((1, 9))
+            no_grid.flags.writeable = False  # typed as HumanMotion's read-only grids
+            consts = (tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, W, si, K, xs, aux0, np.empty(6), F27)
+            sim_args = c["sim"] = (consts, np.zeros((8, 9)), no_grid, d44, c0, c1)
+        return sim_args
+
+    def loop_arguments(self):
+        """((planar_sim_step's 13 last arguments, Hh, HP, HV, inverse spacing, T0, T1), the
+        phase's FastPlan.feet) for the compiled loop (exo_pin._kernels.loop.run_steps); None off
+        the planar kernel, for a human off a grid, with the wearer's loads."""
+        self.ensure()
+        sim_args, grid, p = self._sim_arguments(), self._cache["grid"], self.plant
+        if sim_args is None or p.foot_loads is not None or (p.human is not None and grid is None):
             return None
-        L = self.plant.layout
-        P1, P2 = out[L.P1], out[L.P2]
-        pos_res, vel_res = self.plant.constraint_residual(out)
-        return StepOutcome(
-            out,
-            None,
-            bool(np.isfinite(out).all()),
-            float(min(P1.min(), P2.min())),
-            float(max(P1.max(), P2.max())),
-            pos_res,
-            vel_res,
-        )
+        consts, Hh, no_grid, d44, c0, c1 = sim_args
+        Ts = self._target_matrices(c1, d44) if c0 >= 0 else (d44, d44)
+        if Ts is None:
+            return None
+        HP, HV, inv_spacing = grid if grid is not None else (no_grid, no_grid, 1.0)
+        return (consts, Hh, HP, HV, inv_spacing, *Ts), self._cache["plan"].feet
+
+    def _advance_in_parts(self, t, t_next, x, u, dt, outputs) -> StepOutcome | None:
+        """advance on the Pinocchio-fed stage: the compiled RK4 step, then Plant.outcome."""
+        out = self.rk4_step(t, x, u, dt, outputs)
+        return None if out is None else self.plant.outcome(out)
 
     def _planar_eval(self, t, x, u, Kd, pl, outputs) -> bool:
         """One right-hand-side evaluation at (t, x) into Kd[0] on the planar kernel."""

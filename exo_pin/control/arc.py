@@ -269,6 +269,37 @@ class AdaptiveRobustLowLevel:
         self._signals = out  # the dict is made when asked for (signals())
         return out[0:6]
 
+    def kernel_state(self):
+        """(C2's constant arguments of :func:`exo_pin._kernels.arc.c2_tick`, its states, whether a
+        previous P_Ld exists) for the compiled loop (:mod:`exo_pin.compiled_loop`): the states
+        (y, w, v_hat, Delta3 and Delta4's estimates, gains and bounds, P_Ld_prev, the tick's
+        output block) are updated in place and handed back by :meth:`kernel_synced`. None where
+        the fused tick does not run (the reference backend, a QP allocation, before reset)."""
+        if getattr(self, "_tick", None) is None:
+            return None
+        head, k = self._tick
+        d3, d4 = self.delta3, self.delta4
+        prev = self._P_Ld_prev
+        states = (
+            self.y, self.w, np.array(self._v_hat, dtype=float), d3.theta, d3.gains, d3.lower, d3.upper,
+            d4.theta, d4.gains, d4.lower, d4.upper, np.zeros(6) if prev is None else prev.copy(),
+            np.zeros(22 + k),
+        )  # fmt: skip
+        return head, states, prev is not None
+
+    def kernel_synced(self, states, have_prev: bool) -> None:
+        """Take back the states of :meth:`kernel_state` after the compiled loop ran."""
+        self._v_hat = states[2].copy()  # the tick's estimate (the old one after a failed tick)
+        out = states[12].copy()
+        self._P_Ld_prev = states[11].copy() if have_prev else None
+        self._signals = out
+
+    def tick_failed(self, m: Measurement, status: int) -> None:
+        """Raise the error of a fused tick that stopped with ``status`` at measurement m (the
+        compiled loop's tick, after :meth:`kernel_synced`)."""
+        k = self._tick[1]
+        self._raise_tick_error(m, self._signals[21 : 21 + k], status)
+
     def _raise_tick_error(self, m: Measurement, tau_d: np.ndarray, status: int) -> None:
         """Raise what the reference path raises where the fused tick stopped."""
         red = constrained.reduced_model(

@@ -143,6 +143,11 @@ class CascadeController:
         self._desired = self.high.desired(t, measurement)
         return self.low.command(t, measurement, self._desired)
 
+    def desired_synced(self, X: np.ndarray) -> None:
+        """After the compiled loop (:mod:`exo_pin.compiled_loop`) ran: the last desired motion
+        is rows 0..3 of X (4, 9) (q, v, a, jerk), as after :meth:`step`."""
+        self._desired = DesiredMotion(X[0].copy(), X[1].copy(), X[2].copy(), X[3].copy())
+
     def signals(self) -> Mapping[str, np.ndarray]:
         out = {}
         if self._desired is not None:

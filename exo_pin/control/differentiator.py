@@ -187,6 +187,12 @@ class StateVariableFilter:
         filter_step(self.G, self._Z, x, X)
         return Derivatives(X[0], X[1], X[2], X[3])
 
+    def kernel_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(G (n, n + 2), Z (n + 2, size), X (n, size)): :func:`~exo_pin._kernels.filters.filter_step`'s
+        arrays, Z the filter's state (updated in place by the compiled loop), X a buffer that
+        receives the filter state at each sample."""
+        return self.G, self._Z, np.zeros((self.order, self.size))
+
     @property
     def previous_input(self) -> np.ndarray:
         """The last input sample fed (size,) (a view)."""

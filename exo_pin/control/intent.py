@@ -300,10 +300,37 @@ class ForceIntentInference:
         )  # fmt: skip
         self.q_m = q
         if status != _ki.OK:
-            raise ClosureError(f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q)
+            raise self.singular()
         d = self.filter.update_compiled(q)
         self._signals = None  # made when asked for (signals())
         return DesiredMotion(d.value, d.d1, d.d2, d.d3)
+
+    def kernel_state(self):
+        """The arrays of :func:`exo_pin._kernels.loop.cascade_tick`'s FARC part — (FARC's
+        arrays, (G, Z, X) of its differentiator with X (4, 9) the desired motion's buffer) —
+        for the compiled loop (:mod:`exo_pin.compiled_loop`), which updates them in place; None
+        where the compiled update does not run (the reference backend, a differentiator other
+        than :class:`~exo_pin.control.differentiator.StateVariableFilter`, before reset)."""
+        if getattr(self, "_spec", None) is None or type(self.filter) is not StateVariableFilter:
+            return None  # not reset yet, or not compiled
+        tree, cfr, crow, ctg, hm_ids, K1Kf, rows = self._spec
+        est = self.delta
+        farc = (
+            tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, rows, self.x1, est.theta, est.gains, est.lower,
+            est.upper, K1Kf, self.x_m, self.q_m, hm_ids, cfr, crow, ctg, self.K_f, self.xh_ref,
+            np.array([self.dt, self.feedforward]),
+        )  # fmt: skip
+        return farc, self.filter.kernel_state()
+
+    def kernel_synced(self) -> None:
+        """After the compiled loop ran: the signals are made when asked for (as after
+        :meth:`desired`)."""
+        self._signals = None
+
+    def singular(self) -> ClosureError:
+        """The error of a sample whose invkine found a singular Jacobian (at q_m)."""
+        q = self.q_m
+        return ClosureError(f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q)
 
     def _invkine(self, x_m_c: np.ndarray, max_iterations: int = 8, tol: float = 1e-10) -> np.ndarray:
         """q (9,) with the locked contacts at their poses and the controlled components at x_m."""

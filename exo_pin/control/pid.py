@@ -163,5 +163,32 @@ class PIDLowLevel:
         self._z2 = z2
         return self._u
 
+    def kernel_state(self):
+        """C1's gains and states for :func:`exo_pin._kernels.loop.cascade_tick` (the compiled
+        loop, :mod:`exo_pin.compiled_loop`): (gains (4, 6) kp, ki, kd, vf; the packed
+        hydraulics; the filtered difference's rate and previous sample, the integral (updated
+        in place); a tracking-error buffer; [a, (1 - a) / dt, dt, voltage limit, flow
+        feed-forward, flow-normalised]; the volts per piston speed extending and retracting),
+        or None before reset."""
+        if getattr(self, "_diff", None) is None:
+            return None
+        g = self.gains
+        a = self._diff.alpha
+        consts = np.array(
+            [a, (1.0 - a) / self.dt, self.dt, self.limit, g.flow_feedforward, float(g.flow_normalized)]
+        )
+        ext = np.broadcast_to(np.asarray(self._v_extend, dtype=float), (6,)).copy()
+        ret = np.broadcast_to(np.asarray(self._v_retract, dtype=float), (6,)).copy()
+        gains = np.ascontiguousarray(np.stack([self.kp, self.ki, self.kd, self.vf]))
+        return (
+            gains, self.params.packed, self._diff.v, self._diff.x_prev, self._integral, self._z2.copy(),
+            consts, ext, ret,
+        )  # fmt: skip
+
+    def kernel_synced(self, state, u: np.ndarray) -> None:
+        """Take back the tracking error and the command after the compiled loop ran."""
+        self._z2 = state[5].copy()
+        self._u[:] = u
+
     def signals(self) -> Mapping[str, np.ndarray]:
         return {"tracking_error": self._z2}

@@ -1,0 +1,179 @@
+"""The compiled closed loop (exo_pin.compiled_loop, exo_pin._kernels.loop) against the per-step
+path of exo_pin.sim.simulate (``SimulationOptions(compiled_loop=False)``): the same controllers'
+Python methods and the plant's ``advance`` per step. Every log signal, the final state and the
+errors must agree to 1e-9 of their scale (they run the same kernels in the same order, so they
+agree bit for bit today; the tolerance leaves room for a kernel summed in another order)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from phase_states import consistent_state
+
+from exo_pin import phases as P
+from exo_pin import sim
+from exo_pin.compiled_loop import CompiledLoop
+from exo_pin.control.presets import build_controller
+from exo_pin.control.supervisor import ScheduleSupervisor
+from exo_pin.human import HumanSample
+from exo_pin.hydraulics import HydraulicParameters
+from exo_pin.interface import exo_interaction_state
+from exo_pin.scenarios import build_human_motion, build_run, load_scenario
+
+RTOL = 1e-9
+SCENARIOS = __import__("pathlib").Path(__file__).resolve().parents[1] / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def hyd():
+    return HydraulicParameters.from_toml()
+
+
+def _rel(a, b) -> float:
+    a, b = np.nan_to_num(np.asarray(a, dtype=float)), np.nan_to_num(np.asarray(b, dtype=float))
+    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)) if b.size else 0.0
+
+
+def _assert_same_run(fast, slow, what):
+    """Two SimulationResults (or logs of failed runs): the same samples, every signal to RTOL."""
+    a, b = (getattr(r, "log", r) for r in (fast, slow))
+    assert a.n == b.n, f"{what}: {a.n} log samples on the compiled loop, {b.n} per step"
+    assert a.names == b.names, f"{what}: log signals {a.names} vs {b.names}"
+    for key in b.names:
+        if key == "phase":
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{what}: phase")
+            continue
+        nan_a, nan_b = np.isnan(a[key]), np.isnan(b[key])
+        assert np.array_equal(nan_a, nan_b), f"{what}: {key} is NaN in different samples"
+        err = _rel(a[key], b[key])
+        assert err <= RTOL, f"{what}: log signal {key} differs by {err:.2e} of its scale (> {RTOL:.0e})"
+
+
+def _scenario_run(exo, hyd, name, controller, duration, **option_changes):
+    scenario = load_scenario(SCENARIOS / f"{name}.toml").with_times(duration)
+    motion = build_human_motion(scenario, exo)
+    results = []
+    for compiled in (True, False):
+        s = build_run(scenario, controller, exo=exo, hydraulics=hyd, motion=motion)
+        options = replace(s.options, compiled_loop=compiled, **option_changes)
+        results.append(sim.simulate(s.plant, s.controller, s.x0, options, controller_exo=s.controller_exo))
+        loop = CompiledLoop.prepare(s.plant, s.controller, None, options)  # after the run: reset
+        assert (loop is not None) == compiled, f"{name} {controller}: the compiled loop should apply"
+    return results
+
+
+@pytest.mark.parametrize("controller", ["FARC+C2", "FARC+C1"])
+@pytest.mark.parametrize("name", ["set2_lsp", "set2_dsp", "set3_20kg_lsp"])
+def test_compiled_loop_matches_the_per_step_path(exo, hyd, name, controller):
+    """A short Set 2 / Set 3 run (0.05 s, 500 steps, the scenario's 1 kHz log): the same log,
+    final state and metrics on both paths."""
+    fast, slow = _scenario_run(exo, hyd, name, controller, 0.05)
+    _assert_same_run(fast, slow, f"{name} {controller}")
+    assert _rel(fast.final_state, slow.final_state) <= RTOL, f"{name} {controller}: final state"
+    assert np.abs(slow.log["F_hm"]).max() > 1e-3, "the human should load the interface"
+    for key, value in slow.metrics.items():
+        if isinstance(value, float) and "wall" not in key and "real_time" not in key and math.isfinite(value):
+            assert abs(fast.metrics[key] - value) <= RTOL * max(abs(value), 1e-12), f"metric {key}"
+
+
+def test_compiled_loop_events_match_the_per_step_path(exo, hyd):
+    """Projections on every step (projection tolerance 0: the loop returns to Python each
+    step and recomputes the wrench at the next tick), a control period of two steps, a log of
+    one sample in three, the true velocity fed to the controller: the same run."""
+    fast, slow = _scenario_run(
+        exo, hyd, "set2_dsp", "FARC+C2", 0.01, projection_tolerance=0.0, control_period=2e-4,
+        log_every=3, true_velocity=True,
+    )  # fmt: skip
+    _assert_same_run(fast, slow, "projections, control period 2 dt, true velocity")
+
+
+def test_compiled_loop_fault_matches_the_per_step_path(exo, hyd):
+    """An invariant violated (a constraint-residual limit the first steps exceed): the same
+    error, at the same time, with the same log so far."""
+    errors = []
+    for compiled in (True, False):
+        scenario = load_scenario(SCENARIOS / "set2_dsp.toml").with_times(0.01)
+        s = build_run(scenario, "FARC+C2", exo=exo, hydraulics=hyd)
+        options = replace(s.options, compiled_loop=compiled, max_constraint_residual=1e-17, log_every=1)
+        with pytest.raises(sim.SimulationError) as info:
+            sim.simulate(s.plant, s.controller, s.x0, options)
+        errors.append(info.value)
+    assert type(errors[0]) is type(errors[1]) and str(errors[0]) == str(errors[1])
+    assert errors[0].log is not None and errors[0].log.n >= 1
+    _assert_same_run(errors[0].log, errors[1].log, "the log of a failed run")
+
+
+class _GridSway:
+    """A human on a time grid (as exo_pin.human.HumanMotion: poses, velocities (n, 9),
+    inv_spacing, read-only) whose interaction poses sway about x_h0 by a sin(w t)."""
+
+    def __init__(self, poses0, amplitude, duration, spacing=1e-4, omega=2 * math.pi * 2.0):
+        t = np.arange(round(duration / spacing) + 3)[:, None] * spacing
+        a = np.asarray(amplitude, dtype=float)
+        self.poses = np.asarray(poses0, dtype=float) + a * np.sin(omega * t)
+        self.velocities = a * omega * np.cos(omega * t)
+        self.poses.flags.writeable = self.velocities.flags.writeable = False
+        self.inv_spacing = 1.0 / spacing
+
+    def at(self, t):
+        k = round(t * self.inv_spacing)
+        assert abs(t * self.inv_spacing - k) < 1e-6, "sampled off the grid"
+        return HumanSample(self.poses[k], self.velocities[k], None, None)
+
+
+#: C2's fused tick (and so the compiled loop) takes the phases allocated by the square solve
+#: or the ratio rule; the others allocate by a QP (Python) and run per step.
+C2_FUSED = ("LSP", "RSP", "DSP")
+
+
+@pytest.mark.parametrize("controller", ["FARC+C1", "FARC+C2"])
+@pytest.mark.parametrize("phase", P.ALL_PHASES, ids=lambda p: p.name)
+def test_compiled_loop_in_every_phase(exo, hyd, rng, phase, controller):
+    """Each of the seven phases (a consistent state, a human swaying by mm and mrad, 0.005 s):
+    the compiled loop runs (FARC+C1 everywhere, FARC+C2 where its fused tick does) and gives
+    the per-step path's log; elsewhere the run takes the per-step path."""
+    q, v, targets = consistent_state(exo, phase, rng)
+    v = np.zeros(9)
+    poses0 = exo_interaction_state(exo, q, v).poses
+    amplitude = [1e-3, 5e-4, 2e-3, 0.0, 0.0, 0.0, 5e-4, 5e-4, 2e-3]
+    runs, loops = [], []
+    for compiled in (True, False):
+        human = _GridSway(poses0, amplitude, 0.01)
+        plant = sim.Plant(exo, hyd, phase, human=human, contact_targets=dict(targets))
+        x0 = sim.static_initial_state(plant, q, v)
+        ctrl = build_controller(controller)
+        options = sim.SimulationOptions(duration=0.005, progress=False, compiled_loop=compiled, log_every=5)
+        runs.append(sim.simulate(plant, ctrl, x0, options))
+        loops.append(CompiledLoop.prepare(plant, ctrl, None, options))  # after the run: reset
+    expected = controller == "FARC+C1" or phase.name in C2_FUSED
+    assert (loops[0] is not None) == expected, f"{controller} {phase.name}: compiled loop applies: {expected}"
+    _assert_same_run(runs[0], runs[1], f"{controller} {phase.name}")
+    assert np.abs(runs[1].log["F_hm"]).max() > 1e-3
+
+
+def test_compiled_loop_refuses_what_it_cannot_run(exo, hyd):
+    """A Python controller, a supervisor, the reference backends: the per-step path."""
+    scenario = load_scenario(SCENARIOS / "set2_lsp.toml").with_times(0.01)
+    s = build_run(scenario, "FARC+C2", exo=exo, hydraulics=hyd)
+    assert CompiledLoop.prepare(s.plant, s.controller, None, s.options) is None, "not reset yet"
+    sim.simulate(s.plant, s.controller, s.x0, s.options)
+    assert CompiledLoop.prepare(s.plant, s.controller, None, s.options) is not None
+
+    class Hold:
+        name = "hold"
+
+        def reset(self, context):
+            pass
+
+        def step(self, t, m):
+            return np.zeros(6)
+
+    assert CompiledLoop.prepare(s.plant, Hold(), None, s.options) is None
+    schedule = ScheduleSupervisor([0.005], [P.DSP])
+    assert CompiledLoop.prepare(s.plant, s.controller, schedule, s.options) is None
+    ref = build_controller("FARC+C2", backend="reference")
+    sim.simulate(s.plant, ref, s.x0, replace(s.options, duration=0.001))
+    assert CompiledLoop.prepare(s.plant, ref, None, s.options) is None
