@@ -175,13 +175,18 @@ def _time_plant_vs_mujoco(plant, x, u, dt, mj: MJ.MujocoExo, reps: dict) -> Pair
 # ----------------------------------------------------------------------------- controller, closed loop
 def bench_controller_ticks(ticks: int, warmup: int) -> dict:
     """Per-tick cost [µs] (median, p99) of FARC+C2 and FARC+C1 in LSP and DSP, from
-    benchmarks/controller_tick.py (each tick timed alone, the plant advancing between ticks)."""
+    benchmarks/controller_tick.py (each tick timed alone, the plant advancing between ticks):
+    the compiled loop's tick, and (``protocol``) ``controller.step`` through Python."""
     from controller_tick import tick_costs
 
-    return {
-        ctrl: {phase: tick_costs(phase, ctrl, ticks, warmup=warmup) for phase in ("LSP", "DSP")}
-        for ctrl in ("FARC+C2", "FARC+C1")
-    }
+    out: dict = {}
+    for ctrl in ("FARC+C2", "FARC+C1"):
+        out[ctrl] = {}
+        for phase in ("LSP", "DSP"):
+            r = tick_costs(phase, ctrl, ticks, warmup=warmup, compiled=True)
+            r["protocol"] = tick_costs(phase, ctrl, ticks, warmup=warmup)
+            out[ctrl][phase] = r
+    return out
 
 
 SCENARIOS = ROOT / "scenarios"
@@ -217,36 +222,107 @@ def bench_closed_loop(
     from exo_pin.hydraulics import HydraulicParameters
     from exo_pin.scenarios import build_human_motion, build_run, load_scenario
 
+    from dataclasses import replace
+
     hyd = HydraulicParameters.from_toml()
-    out: dict = {"mujoco_batches_us": []}
-    for phase in ("LSP", "DSP"):
-        scenario = load_scenario(SCENARIOS / f"set2_{phase.lower()}.toml").with_times(duration)
-        motion = (motions or {}).get(phase) or build_human_motion(scenario, exo)
+    out: dict = {"mujoco_batches_us": [], "by_controller": {}}
+    for key, controller, compiled in CLOSED_LOOPS:
+        out["by_controller"][key] = {}
+        for phase in ("LSP", "DSP"):
+            scenario = load_scenario(SCENARIOS / f"set2_{phase.lower()}.toml").with_times(duration)
+            motion = (motions or {}).get(phase) or build_human_motion(scenario, exo)
 
-        def run(sc, motion=motion):
-            s = build_run(sc, "FARC+C2", exo=exo, hydraulics=hyd, motion=motion, progress=False)
+            def run(sc, motion=motion, controller=controller, compiled=compiled):
+                s = build_run(sc, controller, exo=exo, hydraulics=hyd, motion=motion, progress=False)
+                options = replace(s.options, compiled_loop=compiled)
+                t0 = time.perf_counter()
+                result = sim.simulate(s.plant, s.controller, s.x0, options, controller_exo=s.controller_exo)
+                wall = time.perf_counter() - t0
+                return wall, options.n_steps, options.n_steps * options.dt, float(result.log["t"][-1])
+
+            run(scenario.with_times(warmup_duration))
+            walls, simulated, n_steps, last_log_t = [], 0.0, 0, 0.0
+            for _ in range(repeats):
+                wall, n_steps, simulated, last_log_t = run(scenario)
+                walls.append(wall)
+                if mj is not None and key == "FARC+C2":
+                    out["mujoco_batches_us"] += [MJ.rk4_step_batch(mj, mj_steps) for _ in range(mj_batches)]
+            step = summarize(np.array(walls) / n_steps * 1e6)
+            figures = {
+                "wall_s": walls,
+                "simulated_s": simulated,
+                "last_log_t_s": last_log_t,
+                "duration_s": duration,
+                "steps": n_steps,
+                "step": step,
+                "real_time_factor": simulated / float(np.median(walls)),
+            }
+            out["by_controller"][key][phase] = figures
+            if key == "FARC+C2":
+                out[phase] = figures
+    return out
+
+
+#: The closed loops timed: (key, controller, compiled loop). FARC+C2 on the compiled loop is
+#: the figure of the goals; the per-step path (SimulationOptions(compiled_loop=False)) is what
+#: a supervisor or a Python controller around the built-in ones runs.
+CLOSED_LOOPS = (
+    ("FARC+C2", "FARC+C2", True),
+    ("FARC+C1", "FARC+C1", True),
+    ("FARC+C2 per step", "FARC+C2", False),
+)
+
+
+def bench_cold_start(timeout: float = 600.0) -> dict:
+    """The first run with an empty numba cache: ``exo-pin run set2_lsp --controller FARC+C2
+    --set duration_s=0.2`` in a subprocess with NUMBA_CACHE_DIR a fresh folder [s wall], then
+    the same command again (the cache warm), and whether the first printed the compile notice."""
+    import tempfile
+
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba"), "PYTHONPATH": str(ROOT)}
+        for key in ("cold_s", "warm_s"):
+            cmd = [sys.executable, "-m", "exo_pin.cli", "run", "set2_lsp", "--controller", "FARC+C2"]
+            cmd += ["--set", "duration_s=0.2", "--out", str(Path(tmp) / key)]
             t0 = time.perf_counter()
-            result = sim.simulate(s.plant, s.controller, s.x0, s.options, controller_exo=s.controller_exo)
-            wall = time.perf_counter() - t0
-            return wall, s.options.n_steps, s.options.n_steps * s.options.dt, float(result.log["t"][-1])
+            done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
+            out[key] = time.perf_counter() - t0
+            if done.returncode != 0:
+                raise RuntimeError(f"cold-start run failed ({done.returncode}): {done.stderr[-2000:]}")
+            if key == "cold_s":
+                out["notice"] = "compiling kernels (first run only)" in done.stderr
+    return out
 
-        run(scenario.with_times(warmup_duration))
-        walls, simulated, n_steps, last_log_t = [], 0.0, 0, 0.0
-        for _ in range(repeats):
-            wall, n_steps, simulated, last_log_t = run(scenario)
-            walls.append(wall)
-            if mj is not None:
-                out["mujoco_batches_us"] += [MJ.rk4_step_batch(mj, mj_steps) for _ in range(mj_batches)]
-        step = summarize(np.array(walls) / n_steps * 1e6)
-        out[phase] = {
-            "wall_s": walls,
-            "simulated_s": simulated,
-            "last_log_t_s": last_log_t,
-            "duration_s": duration,
-            "steps": n_steps,
-            "step": step,
-            "real_time_factor": simulated / float(np.median(walls)),
-        }
+
+SWEEP_SPEC = """scenario = "set2_lsp"
+controllers = ["FARC+C2"]
+mode = "grid"
+[fixed]
+duration_s = {duration}
+[parameters]
+"payload.mass_kg" = [0.0, 1.0, 2.0, 2.72]
+"""
+
+
+def bench_sweep(duration: float, workers: tuple[int, ...] = (1, 2)) -> dict:
+    """Sweep throughput: 4 runs of set2_lsp FARC+C2 (``duration`` [s] each) through
+    :func:`exo_pin.sweep.run_sweep` with 1 and 2 worker processes: the wall time [s] and runs
+    per minute of each (workers start with the numba cache warm)."""
+    import tempfile
+
+    from exo_pin.sweep import run_sweep
+
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = Path(tmp) / "spec.toml"
+        spec.write_text(SWEEP_SPEC.format(duration=duration))
+        for n in workers:
+            t0 = time.perf_counter()
+            result = run_sweep(spec, Path(tmp) / f"w{n}", workers=n, progress=False)
+            wall = time.perf_counter() - t0
+            runs = len(result.ran)
+            out[str(n)] = {"wall_s": wall, "runs": runs, "runs_per_minute": 60.0 * runs / wall}
     return out
 
 
@@ -300,10 +376,11 @@ def _mujoco_twin(exo: exo_pin.ExoModel, stance_q: np.ndarray) -> tuple[MJ.Mujoco
 
 
 GOALS_TEXT = {
-    "real_time_factor": "RTF >= 2 (goal 3)",
-    "tick_p99": "p99 <= 100 µs",
+    "real_time_factor": "RTF >= 4",
+    "tick_p99": "p99 <= 30 µs",
     "reduced_model_ratio": "<= 3x constraintDynamics",
-    "closed_loop_vs_mujoco": "<= 3x MuJoCo RK4 step",
+    "closed_loop_vs_mujoco": "<= 1.5x MuJoCo RK4 step",
+    "cold_start": "<= 30 s wall",
 }
 
 
@@ -317,8 +394,7 @@ def _goals(results: dict) -> list[dict]:
                 "value": rtf,
                 "unit": "",
                 "goal": GOALS_TEXT["real_time_factor"],
-                "met": rtf >= 2.0,
-                "stretch_met": rtf >= 3.0,
+                "met": rtf >= 4.0,
             }
         )
     for ctrl, by_phase in results["controller_tick_us"].items():
@@ -329,7 +405,7 @@ def _goals(results: dict) -> list[dict]:
                     "value": r["p99"],
                     "unit": "µs",
                     "goal": GOALS_TEXT["tick_p99"],
-                    "met": r["p99"] <= 100.0,
+                    "met": r["p99"] <= 30.0,
                 }
             )
     for phase, ratio in results["ratios"]["reduced_model_vs_constraint_dynamics"].items():
@@ -349,9 +425,19 @@ def _goals(results: dict) -> list[dict]:
                 "value": ratio,
                 "unit": "x",
                 "goal": GOALS_TEXT["closed_loop_vs_mujoco"],
-                "met": None if ratio is None else ratio <= 3.0,
+                "met": None if ratio is None else ratio <= 1.5,
             }
         )
+    cold = results.get("cold_start")
+    goals.append(
+        {
+            "figure": "cold start, exo-pin run set2_lsp FARC+C2 0.2 s",
+            "value": None if cold is None else cold["cold_s"],
+            "unit": " s",
+            "goal": GOALS_TEXT["cold_start"],
+            "met": None if cold is None else cold["cold_s"] <= 30.0,
+        }
+    )
     return goals
 
 
@@ -366,7 +452,10 @@ def _print_table(rows: list[tuple[str, Timing, PairTiming | None]]) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, help="write the figures to this JSON file")
-    parser.add_argument("--quick", action="store_true", help="few repeats, short runs (smoke run, ~15 s)")
+    parser.add_argument("--quick", action="store_true", help="few repeats, short runs (smoke run, ~30 s)")
+    parser.add_argument(
+        "--cold-start", action="store_true", help="with --quick: time the cold start too (about 30 s)"
+    )
     args = parser.parse_args(argv)
     quick = args.quick
     reps = (
@@ -405,6 +494,8 @@ def main(argv: list[str] | None = None) -> int:
     pl = bench_plant(exo, reps, slow_reps, mj)
     tk = bench_controller_ticks(**ticks)
     cl = bench_closed_loop(exo, **loop, mj=mj, motions=motions)
+    sw = bench_sweep(0.05 if quick else 0.5)
+    cold = None if quick and not args.cold_start else bench_cold_start()
     mj_step = summarize(cl["mujoco_batches_us"]) if mj is not None else None
 
     # ------------------------------------------------------------------ the table
@@ -449,10 +540,14 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"\ncontroller tick [µs] ({ticks['ticks']} ticks after {ticks['warmup']}, benchmarks/controller_tick.py)"
     )
-    print(f"{'controller':<10} {'phase':<5} {'median':>9} {'p99':>9}   goal: p99 <= 100 µs")
+    print(
+        f"{'controller':<10} {'phase':<5} {'path':<9} {'median':>9} {'p99':>9}   goal: p99 <= 30 µs (compiled)"
+    )
     for ctrl, by_phase in tk.items():
         for phase, r in by_phase.items():
-            print(f"{ctrl:<10} {phase:<5} {r['median']:9.1f} {r['p99']:9.1f}")
+            p = r["protocol"]
+            print(f"{ctrl:<10} {phase:<5} {'compiled':<9} {r['median']:9.1f} {r['p99']:9.1f}")
+            print(f"{ctrl:<10} {phase:<5} {'protocol':<9} {p['median']:9.1f} {p['p99']:9.1f}")
 
     mj_text = (
         f"{mj_step.median_us:.2f} µs  [{mj_step.p10_us:.2f} .. {mj_step.p90_us:.2f}]"
@@ -463,15 +558,24 @@ def main(argv: list[str] | None = None) -> int:
         f"\nclosed loop FARC+C2, 10 kHz, RK4 plant, set2_*.toml, {loop['duration']} s simulated x {loop['repeats']} runs"
     )
     print(f"MuJoCo RK4 step (same chain, both soles welded, dt 1e-4 s): {mj_text}")
-    print(f"{'phase':<5} {'step µs':>9}  {'[min .. max]':<20} {'RTF':>6}  {'/ MuJoCo step':>13}")
-    for phase in ("LSP", "DSP"):
-        c = cl[phase]
-        step = c["step"]
-        walls = np.array(c["wall_s"]) / c["steps"] * 1e6
-        ratio = f"{step.median_us / mj_step.median_us:12.2f}x" if mj_step else f"{'n/a':>13}"
+    print(f"{'loop':<17} {'phase':<5} {'step µs':>9}  {'[min .. max]':<20} {'RTF':>6}  {'/ MuJoCo step':>13}")
+    for key, by_phase in cl["by_controller"].items():
+        for phase in ("LSP", "DSP"):
+            c = by_phase[phase]
+            step = c["step"]
+            walls = np.array(c["wall_s"]) / c["steps"] * 1e6
+            ratio = f"{step.median_us / mj_step.median_us:12.2f}x" if mj_step else f"{'n/a':>13}"
+            print(
+                f"{key:<17} {phase:<5} {step.median_us:9.1f}  [{walls.min():.1f} .. {walls.max():.1f}]{'':<4} "
+                f"{c['real_time_factor']:6.2f}  {ratio}"
+            )
+    print("\nsweep throughput (4 runs of set2_lsp FARC+C2, exo_pin.sweep.run_sweep)")
+    for n, r in sw.items():
+        print(f"  {n} worker(s): {r['wall_s']:6.1f} s wall, {r['runs_per_minute']:6.1f} runs/min")
+    if cold is not None:
         print(
-            f"{phase:<5} {step.median_us:9.1f}  [{walls.min():.1f} .. {walls.max():.1f}]{'':<4} "
-            f"{c['real_time_factor']:6.2f}  {ratio}"
+            f"\ncold start (empty numba cache, exo-pin run set2_lsp --controller FARC+C2 --set duration_s=0.2): "
+            f"{cold['cold_s']:.1f} s wall, warm {cold['warm_s']:.1f} s; notice printed: {cold['notice']}"
         )
 
     # ------------------------------------------------------------------ JSON
@@ -494,6 +598,15 @@ def main(argv: list[str] | None = None) -> int:
         "pin_constraint_dynamics_plant_state_us": pl["LSP"]["pin_constraint_dynamics"].median_us,
         "controller_tick_us": tk,
         "closed_loop_step_us": {p: cl[p]["step"].median_us for p in ("LSP", "DSP")},
+        "closed_loop_by_controller": {
+            key: {
+                p: {"step_us": f[p]["step"].median_us, "real_time_factor": f[p]["real_time_factor"]}
+                for p in ("LSP", "DSP")
+            }
+            for key, f in cl["by_controller"].items()
+        },
+        "sweep_throughput": sw,
+        "cold_start": cold,
         "real_time_factor": {p: cl[p]["real_time_factor"] for p in ("LSP", "DSP")},
         "closed_loop": {
             p: {
@@ -581,8 +694,6 @@ def main(argv: list[str] | None = None) -> int:
             else f"{g['value']:.2f}{(' ' + g['unit']) if g['unit'] == 'µs' else g['unit']}"
         )
         status = {True: "met", False: "NOT met", None: "not measured"}[g["met"]]
-        if g.get("stretch_met"):
-            status += " (and the goal of 3)"
         print(f"{g['figure']:<50} {value:>10}  {g['goal']:<26} {status}")
     load = results["machine"]["load_average_end"][0]
     cores = results["machine"]["cpu_count"] or 1

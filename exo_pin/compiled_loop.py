@@ -148,10 +148,13 @@ class CompiledLoop:
         self._dummy_flt = (np.zeros((4, 6)), np.zeros((6, 9)), np.zeros((4, 9)))
         self._dummy_c2h = (
             *(tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, i1, np.zeros(9)),
-            *(np.zeros((9, 6)), hp, np.zeros((1, 6, 9)), np.zeros((1, 6, 9)), np.zeros((3, 6, 9))),
+            *(np.ascontiguousarray(plant.exo.B_a), hp, np.zeros((1, 6, 9)), np.zeros((1, 6, 9))),
+            np.zeros((3, 6, 9)),
         )
         self._dummy_c2s = (*(np.zeros(6) for _ in range(12)), np.zeros(23))
         self._dummy_c1 = (np.zeros((4, 6)), hp, *(np.zeros(6) for _ in range(7)))
+        # Stand-ins for the levels a cascade does not have, typed as the real ones: one compiled
+        # run_steps for every cascade.
         self._dummy_grid = (np.zeros((1, 9)), np.zeros((1, 9)), np.zeros((1, 9)), np.ones(1))
 
     @classmethod
@@ -210,6 +213,40 @@ class CompiledLoop:
             ctrl.low.kernel_synced(c1, self.u)
 
     # ------------------------------------------------------------------ the run
+    def compile(self) -> None:
+        """Compile (or load from numba's cache) the kernel for this run's types: a call
+        that runs no step."""
+        ic = self.ic.copy()
+        ic[_kl.IC_STEP] = ic[_kl.IC_END] = 0
+        ic[_kl.IC_HAVE_F] = 1
+        x = np.array(self.x)
+        _kl.run_steps(
+            ic, self.fc.copy(), x, self.F.copy(), self.u.copy(), self.pc, self.Hh, self.HP, self.HV,
+            self.T0, self.T1, self.out, self.feet_i, self.feet_f, *self._controller_arrays(), self.LB,
+        )  # fmt: skip
+
+    def compiled_tick(self):
+        """The controller's tick as the loop runs it (:func:`exo_pin._kernels.loop.cascade_tick`),
+        as a function ``tick(t, x, F) -> u``: the command (6,) [V] at t [s] from the state x (n,)
+        and the interface wrench F (9,). The controllers' states advance in the loop's buffers
+        (for the benchmarks: the controller objects are not synced)."""
+        arrays = self._controller_arrays()
+        ic, u = self.ic, np.zeros(6)
+        run = _kl.cascade_tick
+
+        def tick(t: float, x: np.ndarray, F: np.ndarray) -> np.ndarray:
+            status = run(ic, x[0:9], x[9:18], x[18:24], x[24:30], F, *arrays, t, u)
+            if status != _kl.TICK_DONE:
+                raise self._tick_error(t, F, self.plant.phase)
+            return u
+
+        return tick
+
+    @property
+    def time(self) -> float:
+        """The time of the step the loop is at [s]."""
+        return float(self.ic[_kl.IC_STEP]) * self.options.dt
+
     def run(self, step, x, u, F_next, residual, sample, recorder, phase, bar) -> LoopStop:
         """Run from ``step`` (state x, held command u, the wrench F_next at step or None, the
         last residual, the control samples so far) until the end of the run or an event;

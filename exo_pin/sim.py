@@ -410,8 +410,12 @@ def simulate(
                 write_json(out_dir / "metrics.json", metrics)
         return err.with_log(log.truncated() if log is not None else None, saved)
 
-    bar = _progress_bar(n_steps, options.progress)
     fast = CompiledLoop.prepare(plant, controller, supervisor, options)
+    bar = None  # made once the kernels are compiled, so that its rate leaves the compile out
+    if fast is not None:
+        with _compile_notice(options.progress):
+            fast.compile()
+        bar = _progress_bar(n_steps, options.progress)
     wall0 = time.perf_counter()
     u = np.zeros(6)
     residual = 0.0
@@ -419,6 +423,9 @@ def simulate(
     sample = 0
     F_next = None  # the interface wrench at (t, x) when the plant's step computed it
     step = 0
+    notice = _compile_notice(options.progress)
+    if fast is None:
+        notice.start()  # says so when the first step takes long (compiling)
     try:
         while step < n_steps:
             t = step * dt
@@ -475,14 +482,20 @@ def simulate(
                     control_phase = new_phase
             if bar is not None:
                 bar.update(1)
+            elif step == 0 and fast is None:  # the first step compiled what the run needs
+                notice.cancel()
+                bar = _progress_bar(n_steps, options.progress)
+                if bar is not None:
+                    bar.update(1)
             step += 1
     except SimulationError as err:
         raise fail(err) from None
     except KeyboardInterrupt as stop:  # Ctrl-C, or SIGTERM under exo-pin (TerminationSignal)
-        raise fail(_interrupted(stop, t)) from None
+        raise fail(_interrupted(stop, fast.time if fast is not None else t)) from None
     except ExoPinError as err:  # closure failure, singular constraint, ...
         raise fail(SimulationError(f"{type(err).__name__} at t={t:.4f} s: {err}", t)) from err
     finally:
+        notice.cancel()
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - wall0
@@ -506,6 +519,41 @@ def _interrupted(stop: KeyboardInterrupt, t: float) -> SimulationInterrupted:
     return SimulationInterrupted(
         f"interrupted by {signal.Signals(signum).name} at t={t:.4f} s", t, signum=signum
     )
+
+
+class _compile_notice:
+    """Prints ``compiling kernels (first run only)…`` on stderr when what it guards (as a
+    context manager, or from :meth:`start` until :meth:`cancel`) takes over half a second:
+    numba compiling the kernels on a first run (a cached kernel loads in less). Silent with
+    ``progress=False``."""
+
+    def __init__(self, progress: bool | None):
+        import threading
+
+        self._timer = None if progress is False else threading.Timer(0.5, self._say)
+        if self._timer is not None:
+            self._timer.daemon = True
+
+    @staticmethod
+    def _say() -> None:
+        import sys
+
+        print("compiling kernels (first run only)…", file=sys.stderr, flush=True)
+
+    def start(self) -> None:
+        if self._timer is not None:
+            self._timer.start()
+
+    def cancel(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.cancel()
 
 
 def _progress_bar(total: int, progress: bool | None):

@@ -214,7 +214,13 @@ def test_run_quick_writes_every_figure(tmp_path):
         assert _positive(out["mujoco_rk4_step_us"])
     else:
         assert out["mujoco_rk4_step_us"] is None and "pip install -e .[bench]" in proc.stdout
-    assert {g["goal"] for g in out["goals"]} >= {"RTF >= 2 (goal 3)", "p99 <= 100 µs"}
+    assert {g["goal"] for g in out["goals"]} >= {"RTF >= 4", "p99 <= 30 µs", "<= 1.5x MuJoCo RK4 step"}
+    assert set(out["closed_loop_by_controller"]) == {"FARC+C2", "FARC+C1", "FARC+C2 per step"}
+    for by_phase in out["closed_loop_by_controller"].values():
+        assert all(_positive(r["step_us"]) and _positive(r["real_time_factor"]) for r in by_phase.values())
+    assert set(out["sweep_throughput"]) == {"1", "2"}
+    assert all(r["runs"] == 4 and _positive(r["runs_per_minute"]) for r in out["sweep_throughput"].values())
+    assert out["cold_start"] is None, "--quick leaves the cold start out"
     assert "acceptance goal" in proc.stdout
 
 

@@ -367,7 +367,7 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
     return _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, K[row], 0)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx, hs):
     """:func:`planar_stage` with W's views made (:func:`_stage_views`); the derivative into dx.
     hs: which of the step's stage times (0, 1, 2: t, t + dt/2, t + dt) for the wearer's loads."""
@@ -426,7 +426,7 @@ def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx
     return OK
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
     """One RK4 step of the plant on the planar kernel: ``out`` = the state after dt [s].
 
@@ -507,7 +507,7 @@ def planar_constraint_residual(q, v, T0, T1, JT, JI, FT, FP, KS, fr, si, out):
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def planar_sim_step(
     x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, out, JT, JI, FT, FP, KS, fr, W, si, K, xs,
     aux0, info, F27,
