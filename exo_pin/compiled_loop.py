@@ -14,7 +14,9 @@ per-step path otherwise:
   unilateral contact of the walk), a human on a time grid or none, no wearer's foot loads;
 - the controller is a :class:`~exo_pin.control.CascadeController` whose high level is FARC
   (:class:`~exo_pin.control.ForceIntentInference`, compiled, with its
-  :class:`~exo_pin.control.differentiator.StateVariableFilter`) and whose low level is C2
+  :class:`~exo_pin.control.differentiator.StateVariableFilter`) or the human's trajectory
+  (:meth:`~exo_pin.control.TrajectoryReference.from_human` with a reference: Set 1), and whose
+  low level is C2
   (:class:`~exo_pin.control.AdaptiveRobustLowLevel` with its fused tick: a square or ratio
   allocation) or C1 (:class:`~exo_pin.control.PIDLowLevel`);
 - there is no supervisor (the phase stays).
@@ -28,7 +30,7 @@ import numpy as np
 
 from ._kernels import loop as _kl
 from .control.arc import AdaptiveRobustLowLevel
-from .control.controller import CascadeController, Measurement
+from .control.controller import CascadeController, Measurement, TrajectoryReference
 from .control.intent import ForceIntentInference
 from .control.pid import PIDLowLevel
 from .exceptions import NonFiniteStateError
@@ -139,11 +141,11 @@ class CompiledLoop:
         self.columns = columns
         tree = plant.exo.planar_tree
         hp = plant.hydraulics.packed
-        z9 = [np.zeros(9) for _ in range(6)]
+        f9 = [np.zeros(9) for _ in range(5)]  # x1, theta, gains, lower, upper
         i1 = np.zeros(1, dtype=np.int64)
         self._dummy_farc = (
-            *(tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, i1, *z9, np.zeros(9), i1, i1),
-            *(i1, np.zeros((1, 2)), np.zeros(9), np.zeros(9), np.zeros(2)),
+            *(tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, i1, *f9, np.zeros(1), np.zeros(9), np.zeros(9)),
+            *(i1.copy(), i1.copy(), i1.copy(), np.zeros((1, 2)), np.zeros(9), np.zeros(9), np.zeros(2)),
         )
         self._dummy_flt = (np.zeros((4, 6)), np.zeros((6, 9)), np.zeros((4, 9)))
         self._dummy_c2h = (
@@ -155,7 +157,8 @@ class CompiledLoop:
         self._dummy_c1 = (np.zeros((4, 6)), hp, *(np.zeros(6) for _ in range(7)))
         # Stand-ins for the levels a cascade does not have, typed as the real ones: one compiled
         # run_steps for every cascade.
-        self._dummy_grid = (np.zeros((1, 9)), np.zeros((1, 9)), np.zeros((1, 9)), np.ones(1))
+        self._dummy_grid = (np.zeros((1, 9)), np.zeros((1, 9)), np.zeros((1, 9)), np.ones(2))
+        self._desired = np.zeros((4, 9))  # the desired motion's buffer of a trajectory reference
 
     @classmethod
     def prepare(cls, plant, controller, supervisor, options) -> CompiledLoop | None:
@@ -167,7 +170,15 @@ class CompiledLoop:
         if type(controller) is not CascadeController:
             return None
         high, low = controller.high, controller.low
-        if type(high) is not ForceIntentInference:
+        if type(high) is ForceIntentInference:
+            high_code, names = _kl.HIGH_FARC, ["q_desired", "v_desired", "x_m", "delta1n", "force_integral"]
+            if high.kernel_state() is None:
+                return None
+        elif type(high) is TrajectoryReference:
+            high_code, names = _kl.HIGH_GRID, ["q_desired", "v_desired"]
+            if high.desired_rows(np.zeros(1)) is None:
+                return None
+        else:
             return None
         if type(low) is AdaptiveRobustLowLevel:
             low_code = _kl.LOW_C2
@@ -177,18 +188,20 @@ class CompiledLoop:
             low_names = ["tracking_error"]
         else:
             return None
-        if high.kernel_state() is None or low.kernel_state() is None:
+        if low.kernel_state() is None:
             return None
         args = compiled.loop_arguments()
         if args is None:
             return None
-        names = ["q_desired", "v_desired", "x_m", "delta1n", "force_integral", *low_names]
-        return cls(plant, controller, options, args[0], args[1], _kl.HIGH_FARC, low_code, names)
+        return cls(plant, controller, options, args[0], args[1], high_code, low_code, [*names, *low_names])
 
     # ------------------------------------------------------------------ controller state
     def _controller_arrays(self):
         high, low = self.controller.high, self.controller.low
-        farc, flt = high.kernel_state()
+        if self.ic[_kl.IC_HIGH] == _kl.HIGH_FARC:
+            farc, flt = high.kernel_state()
+        else:
+            farc, flt = self._dummy_farc, (self._dummy_flt[0], self._dummy_flt[1], self._desired)
         if self.ic[_kl.IC_LOW] == _kl.LOW_C2:
             c2h, c2s, have_prev = low.kernel_state()
             c1 = self._dummy_c1
@@ -205,8 +218,9 @@ class CompiledLoop:
             return
         _, flt, _, c2s, c1, _ = arrays
         ctrl = self.controller
-        ctrl.high.kernel_synced()
-        ctrl.desired_synced(flt[2])
+        if self.ic[_kl.IC_HIGH] == _kl.HIGH_FARC:
+            ctrl.high.kernel_synced()
+        ctrl.desired_synced(flt[2], jerk=self.ic[_kl.IC_HIGH] == _kl.HIGH_FARC)
         if self.ic[_kl.IC_LOW] == _kl.LOW_C2:
             ctrl.low.kernel_synced(c2s, bool(self.ic[_kl.IC_HAVE_PREV]))
         else:
@@ -271,6 +285,8 @@ class CompiledLoop:
         while True:
             start = int(ic[_kl.IC_STEP])
             ic[_kl.IC_END] = min(n_steps, start + CHUNK_STEPS)
+            if ic[_kl.IC_HIGH] == _kl.HIGH_GRID:
+                arrays = (*arrays[:5], self._desired_rows(start, int(ic[_kl.IC_END])))
             event = _kl.run_steps(
                 ic, fc, self.x, self.F, self.u, self.pc, self.Hh, self.HP, self.HV, self.T0, self.T1,
                 self.out, self.feet_i, self.feet_f, *arrays, self.LB,
@@ -315,6 +331,16 @@ class CompiledLoop:
             )  # fmt: skip
             return LoopStop("fault", **{**stop, "outcome": outcome})
         raise self._tick_error(here * dt, F, phase)
+
+    def _desired_rows(self, start: int, end: int):
+        """The trajectory reference's rows for the control samples of steps [start, end)."""
+        n_ctrl, dt = self.options.steps_per_control, self.options.dt
+        k0, k1 = -(-start // n_ctrl), -(-end // n_ctrl)
+        times = np.arange(k0, k1) * n_ctrl * dt
+        rows = self.controller.high.desired_rows(times)
+        if rows is None:
+            raise AssertionError("compiled loop: the trajectory reference has no rows for these times")
+        return (*rows, np.array([1.0 / (n_ctrl * dt), float(k0)]))
 
     def _column(self, column, rows):
         first, size = column

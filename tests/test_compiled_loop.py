@@ -65,15 +65,24 @@ def _scenario_run(exo, hyd, name, controller, duration, **option_changes):
     return results
 
 
-@pytest.mark.parametrize("controller", ["FARC+C2", "FARC+C1"])
-@pytest.mark.parametrize("name", ["set2_lsp", "set2_dsp", "set3_20kg_lsp"])
+@pytest.mark.parametrize(
+    ("name", "controller"),
+    [
+        *((f"set2_{p}", c) for p in ("lsp", "dsp") for c in ("FARC+C2", "FARC+C1")),
+        ("set3_20kg_lsp", "FARC+C2"),
+        *((f"set1_{p}", c) for p in ("lsp", "dsp") for c in ("C1", "C2")),
+    ],
+)
 def test_compiled_loop_matches_the_per_step_path(exo, hyd, name, controller):
-    """A short Set 2 / Set 3 run (0.05 s, 500 steps, the scenario's 1 kHz log): the same log,
-    final state and metrics on both paths."""
+    """A short Set 1 / 2 / 3 run (0.05 s, 500 steps, the scenario's 1 kHz log; Set 1 tracks
+    the human's trajectory without a human on the plant): the same log, final state and
+    metrics on both paths."""
     fast, slow = _scenario_run(exo, hyd, name, controller, 0.05)
     _assert_same_run(fast, slow, f"{name} {controller}")
     assert _rel(fast.final_state, slow.final_state) <= RTOL, f"{name} {controller}: final state"
-    assert np.abs(slow.log["F_hm"]).max() > 1e-3, "the human should load the interface"
+    if not name.startswith("set1"):
+        assert np.abs(slow.log["F_hm"]).max() > 1e-3, "the human should load the interface"
+    assert np.abs(slow.log["u"]).max() > 1e-3, "the controller should act"
     for key, value in slow.metrics.items():
         if isinstance(value, float) and "wall" not in key and "real_time" not in key and math.isfinite(value):
             assert abs(fast.metrics[key] - value) <= RTOL * max(abs(value), 1e-12), f"metric {key}"

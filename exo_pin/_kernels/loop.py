@@ -73,8 +73,8 @@ def cascade_tick(ic, q, v, P1, P2, F, farc, flt, c2h, c2s, c1, grid, t, u):
     with ``ic[IC_TRUE_V]``), P1, P2 (6,), F (9,): the command into u (6,).
 
     farc: FARC's arrays and its differentiator's (G, Z, X) in ``flt``; the desired motion is
-    X's rows 0..2 (with ``ic[IC_HIGH] == HIGH_GRID``, X's rows are sampled from ``grid`` (Q, V,
-    A (n, 9) on the grid of inverse spacing ``grid``'s 4th item) instead). c2h, c2s: C2's
+    X's rows 0..2 (with ``ic[IC_HIGH] == HIGH_GRID``, X's rows are taken from ``grid`` instead:
+    (Q, V, A (r, 9), [1 / control period [1/s], the control sample of row 0])). c2h, c2s: C2's
     constant arguments and states; c1: C1's gains and states. Returns a ``TICK_*`` status.
     """
     use_true = ic[IC_TRUE_V] != 0
@@ -112,7 +112,7 @@ def cascade_tick(ic, q, v, P1, P2, F, farc, flt, c2h, c2s, c1, grid, t, u):
         filter_step(G, Z, q_m, X)
     else:
         GQ, GV, GA, gs = grid
-        i = int(t * gs[0] + 0.5)
+        i = int(t * gs[0] + 0.5) - int(gs[1])  # the control sample, less the rows' first
         for j in range(9):
             X[0, j] = GQ[i, j]
             X[1, j] = GV[i, j]

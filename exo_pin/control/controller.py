@@ -143,10 +143,10 @@ class CascadeController:
         self._desired = self.high.desired(t, measurement)
         return self.low.command(t, measurement, self._desired)
 
-    def desired_synced(self, X: np.ndarray) -> None:
+    def desired_synced(self, X: np.ndarray, jerk: bool = True) -> None:
         """After the compiled loop (:mod:`exo_pin.compiled_loop`) ran: the last desired motion
-        is rows 0..3 of X (4, 9) (q, v, a, jerk), as after :meth:`step`."""
-        self._desired = DesiredMotion(X[0].copy(), X[1].copy(), X[2].copy(), X[3].copy())
+        is rows 0..3 of X (4, 9) (q, v, a, jerk; ``jerk`` False: none), as after :meth:`step`."""
+        self._desired = DesiredMotion(X[0].copy(), X[1].copy(), X[2].copy(), X[3].copy() if jerk else None)
 
     def signals(self) -> Mapping[str, np.ndarray]:
         out = {}
@@ -168,6 +168,7 @@ class TrajectoryReference:
 
     def __init__(self, motion):
         self.motion = motion
+        self._grid = None  # (human, reference, independent) when made by from_human
 
     @classmethod
     def from_human(cls, human, reference=None) -> TrajectoryReference:
@@ -182,7 +183,28 @@ class TrajectoryReference:
                 a[independent] = reference.evaluate(t).qdd
             return DesiredMotion(s.q, s.v, a)
 
-        return cls(motion)
+        out = cls(motion)
+        if reference is not None and independent is not None and hasattr(human, "spacing"):
+            out._grid = (human, reference, independent)
+        return out
+
+    def desired_rows(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The desired motion at the sampling times ``times`` (m,) [s] as (q, v, a) rows (m, 9)
+        for the compiled loop (:mod:`exo_pin.compiled_loop`): the human's stored rows on its
+        time grid (what ``human.at(t)`` returns there) and the reference's accelerations
+        (``reference.evaluate`` on the array of times: the same formula). None when this
+        reference was not made by :meth:`from_human` from a human on a grid with a reference,
+        or a time is off the human's grid."""
+        if self._grid is None:
+            return None
+        human, reference, independent = self._grid
+        x = np.asarray(times, dtype=float) / float(human.spacing)
+        i = np.floor(x + 0.5).astype(np.int64)
+        if len(i) and (np.abs(x - i).max() > 1e-6 or i.min() < 0 or i.max() >= len(human.q)):
+            return None
+        a = np.zeros((len(i), 9))
+        a[:, independent] = reference.evaluate(np.asarray(times, dtype=float)).qdd
+        return np.ascontiguousarray(human.q[i]), np.ascontiguousarray(human.v[i]), a
 
     def reset(self, context: ControllerContext) -> None:
         pass
