@@ -218,11 +218,11 @@ def bench_closed_loop(
         the number of 1e-4 s steps, the step cost [µs] (Timing over runs) and the real-time
         factor (simulated / median wall).
     """
+    from dataclasses import replace
+
     from exo_pin import sim
     from exo_pin.hydraulics import HydraulicParameters
     from exo_pin.scenarios import build_human_motion, build_run, load_scenario
-
-    from dataclasses import replace
 
     hyd = HydraulicParameters.from_toml()
     out: dict = {"mujoco_batches_us": [], "by_controller": {}}
