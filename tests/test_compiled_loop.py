@@ -186,3 +186,44 @@ def test_compiled_loop_refuses_what_it_cannot_run(exo, hyd):
     ref = build_controller("FARC+C2", backend="reference")
     sim.simulate(s.plant, ref, s.x0, replace(s.options, duration=0.001))
     assert CompiledLoop.prepare(s.plant, ref, None, s.options) is None
+
+
+def test_cache_directory_falls_back_when_the_install_is_read_only(tmp_path, monkeypatch):
+    """numba's cache: the kernels' __pycache__ when writable; else the user's cache folder;
+    else a temporary folder with a warning (never an error)."""
+    import numba
+
+    from exo_pin._kernels import cache
+
+    src, user = tmp_path / "src", tmp_path / "user"
+    assert cache.cache_directory(src, user) == (None, "source")
+    folder, kind = cache.cache_directory(src, user, writable=lambda p: p == user)
+    assert (folder, kind) == (user, "user")
+    folder, kind = cache.cache_directory(src, user, writable=lambda p: False)
+    assert kind == "temporary" and folder.is_dir()
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
+    monkeypatch.setattr(cache, "_writable", lambda p: False)
+    with pytest.warns(RuntimeWarning, match="compile on every run"):
+        assert cache.configure_cache() == "temporary"
+    assert "exo_pin-numba-" in numba.config.CACHE_DIR
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
+    assert cache.configure_cache() == "environment"
+
+
+def test_first_run_says_it_compiles(capsys):
+    """The compile notice appears when what it guards takes over half a second, not before,
+    and never with progress=False."""
+    import time
+
+    from exo_pin.sim import _compile_notice
+
+    with _compile_notice(None):
+        time.sleep(0.8)
+    assert "compiling kernels (first run only)…" in capsys.readouterr().err
+    with _compile_notice(None):
+        pass
+    with _compile_notice(False):
+        time.sleep(0.8)
+    time.sleep(0.6)
+    assert capsys.readouterr().err == ""

@@ -25,6 +25,7 @@ Modules, by concept:
 ``intent``          FARC's update and its inverse kinematics (Eqs. 36-37)
 ``filters``         the differentiators' steps (FARC's state-variable filter, C1's difference)
 ``loop``            the compiled closed loop: the built-in cascades' tick and many plant steps
+``cache``           where numba caches them (the install, the user's cache folder, a temporary one)
 =================== ===================================================================
 """
 
@@ -32,7 +33,11 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from .cache import configure_cache
+
 __all__ = ["KERNELS", "KernelEntry"]
+
+configure_cache()  # before the first kernel module: a read-only install caches elsewhere
 
 
 class KernelEntry(NamedTuple):
