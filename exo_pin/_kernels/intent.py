@@ -48,11 +48,14 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
     zero = np.zeros(nv)
     for _ in range(max_iterations):
         _kpl.forward(JT, JI, q, zero, KS)
+        here = -1  # the frame whose pose and Jacobian are in pose, Jp (a frame's rows are adjacent)
         for k in range(m):
             f = cfr[k]
             row = crow[k]
-            _kpl.frame_pose(FT, FP, KS, f, pose)
-            _kpl.frame_jacobian(JI, FT, FP, KS, f, Jp)
+            if f != here:
+                _kpl.frame_pose(FT, FP, KS, f, pose)
+                _kpl.frame_jacobian(JI, FT, FP, KS, f, Jp)
+                here = f
             if row == 5:
                 c = pose[3]
                 s = pose[4]
@@ -69,8 +72,10 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
             comp = rows[k]
             f = hm_ids[comp // 3]
             pr = comp % 3
-            _kpl.frame_pose(FT, FP, KS, f, pose)
-            _kpl.frame_jacobian(JI, FT, FP, KS, f, Jp)
+            if f != here:
+                _kpl.frame_pose(FT, FP, KS, f, pose)
+                _kpl.frame_jacobian(JI, FT, FP, KS, f, Jp)
+                here = f
             if pr == 2:
                 e = math.atan2(pose[4], pose[3]) - x_m_c[k]
                 e = _PI - (_PI - e) % _TWO_PI  # wrap to (-pi, pi], as numpy.remainder

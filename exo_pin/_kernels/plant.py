@@ -458,8 +458,14 @@ def planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
 def planar_interaction(q, v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
     """The interface wrench at (q, v) on the planar kernel (Plant.interaction): out (27,) =
     F_hm (9), x_e (9), x_e' (9)."""
-    nv = q.shape[0]
     _kpl.forward(JT, JI, q, v, KS)
+    _interaction_here(v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out)
+
+
+@njit(cache=True, nogil=True)
+def _interaction_here(v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
+    """:func:`planar_interaction` with the kinematics already in KS (forward at (q, v))."""
+    nv = v.shape[0]
     Jh = np.empty((3, 3, nv))
     planar_interface_kinematics(JT, JI, FT, FP, KS, fr, v, Jh, out[9:18], out[18:27], np.empty(5))
     gains = packed_views(W, nv)[2]
@@ -477,12 +483,16 @@ def planar_constraint_residual(q, v, T0, T1, JT, JI, FT, FP, KS, fr, si, out):
     vel = 0.0
     pose = np.empty(5)
     Jp = np.empty((3, nv))
+    here = -1  # the contact whose pose and Jacobian are in pose, Jp (each contact's rows are adjacent)
     for r in range(m):
         row = si[I_ROWS + r]
         k = si[I_ROWS + m + r]
         f = fr[k]
         T = T0 if k == 0 else T1
-        _kpl.frame_pose(FT, FP, KS, f, pose)
+        if k != here:
+            _kpl.frame_pose(FT, FP, KS, f, pose)
+            _kpl.frame_jacobian(JI, FT, FP, KS, f, Jp)
+            here = k
         if row < 3:
             e = pose[row] - T[row, 3]
         else:
@@ -498,7 +508,6 @@ def planar_constraint_residual(q, v, T0, T1, JT, JI, FT, FP, KS, fr, si, out):
         pos = nan_max(pos, abs(e))
         pr = _planar_row(row)
         if pr >= 0:
-            _kpl.frame_jacobian(JI, FT, FP, KS, f, Jp)
             vel = nan_max(vel, abs(row_dot(Jp, pr, v)))
         else:
             vel = nan_max(vel, 0.0)
@@ -562,7 +571,9 @@ def planar_sim_step(
         ok = planar_constraint_residual(q, v, T0, T1, JT, JI, FT, FP, KS, fr, si, info[3:5])
         info[5] = 1.0 if ok else 0.0
     if si[I_HUMAN] != 0:
-        planar_interaction(q, v, Hh[hrow], Hh[hrow + 1], JT, JI, FT, FP, KS, fr, W, si, F27)
+        if si[I_M] == 0:
+            _kpl.forward(JT, JI, q, v, KS)  # else the residual's, at the same (q, v)
+        _interaction_here(v, Hh[hrow], Hh[hrow + 1], JT, JI, FT, FP, KS, fr, W, si, F27)
         finite = 0.0
         for i in range(9):
             finite += Hh[hrow + 1, i] * 0.0 + F27[i] * 0.0
