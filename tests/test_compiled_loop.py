@@ -227,3 +227,27 @@ def test_first_run_says_it_compiles(capsys):
         time.sleep(0.8)
     time.sleep(0.6)
     assert capsys.readouterr().err == ""
+
+
+def test_stale_kernel_cache_is_dropped(tmp_path):
+    """numba checks a cached kernel against its own file only: when any kernel source
+    changes, every cache file next to the sources' digest goes (a compiled loop built from
+    another module's old code would otherwise survive the edit)."""
+    from exo_pin._kernels import cache
+
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "a.py").write_text("x = 1\n")
+    folder = tmp_path / "numba"
+    folder.mkdir()
+    for name in ("a.f-1.py311.nbi", "a.f-1.py311.1.nbc"):
+        (folder / name).write_text("old")
+    digest = cache.sources_digest(src)
+    assert cache.drop_stale(folder, digest), "no digest yet: the old files go"
+    assert not list(folder.glob("*.nb?"))
+    (folder / "a.f-1.py311.nbi").write_text("new")
+    assert not cache.drop_stale(folder, digest), "same sources: the cache stays"
+    assert (folder / "a.f-1.py311.nbi").exists()
+    (src / "b.py").write_text("y = 2\n")
+    assert cache.drop_stale(folder, cache.sources_digest(src)), "a source changed: the cache goes"
+    assert not (folder / "a.f-1.py311.nbi").exists()

@@ -18,7 +18,6 @@ from . import hydraulics as _kh
 from . import planar as _kpl
 from . import reduction as _kred
 from .allocation import ratio_rows, solve_stacked
-from .linalg import solve_in_place
 
 
 @njit(cache=True, nogil=True)
@@ -60,9 +59,7 @@ def arc_before_allocation(
         for b in range(k):
             acc -= (C[a, b] + Fr[a, b]) * w[b]
         drive[a] = acc
-    accel = np.empty(k)
-    if not solve_in_place(M.copy(), drive, accel):  # Gaussian elimination, partial pivoting
-        accel[:] = np.nan  # a singular reduced mass matrix: NaN, as LAPACK's solve raises
+    accel = np.linalg.solve(M, drive)
     for a in range(k):
         e = q_ind[a] - y[a]
         y[a] += dt * (w[a] + L1 * e)
