@@ -274,8 +274,9 @@ def build_mujoco_exo(model: pin.Model, stance_q: np.ndarray, **mjcf_options) -> 
     return exo
 
 
-def rk4_step_batch(exo: MujocoExo, steps: int) -> float:
-    """Wall time [µs] per ``mujoco.mj_step`` over ``steps`` steps from the stance at rest.
+def rk4_step_batch(exo: MujocoExo, steps: int, cpu: list | None = None) -> float:
+    """Wall time [µs] per ``mujoco.mj_step`` over ``steps`` steps from the stance at rest
+    (``cpu`` given: the process's CPU time per step [µs] is appended to it).
 
     The state is reset to the stance before the batch (untimed) and ``qfrc_applied`` holds
     the generalized gravity there, so the exoskeleton stands still in its welds, as a
@@ -289,10 +290,14 @@ def rk4_step_batch(exo: MujocoExo, steps: int) -> float:
     mujoco.mj_forward(m, d)
     d.qfrc_applied[:] = d.qfrc_bias
     step = mujoco.mj_step
+    c0 = time.process_time()
     t0 = time.perf_counter()
     for _ in range(steps):
         step(m, d)
-    return (time.perf_counter() - t0) / steps * 1e6
+    wall = (time.perf_counter() - t0) / steps * 1e6
+    if cpu is not None:
+        cpu.append((time.process_time() - c0) / steps * 1e6)
+    return wall
 
 
 def stance_from_scenario(exo, scenario_path) -> np.ndarray:

@@ -225,7 +225,7 @@ def bench_closed_loop(
     from exo_pin.scenarios import build_human_motion, build_run, load_scenario
 
     hyd = HydraulicParameters.from_toml()
-    out: dict = {"mujoco_batches_us": [], "by_controller": {}}
+    out: dict = {"mujoco_batches_us": [], "mujoco_batches_cpu_us": [], "by_controller": {}}
     for key, controller, compiled in CLOSED_LOOPS:
         out["by_controller"][key] = {}
         for phase in ("LSP", "DSP"):
@@ -235,18 +235,24 @@ def bench_closed_loop(
             def run(sc, motion=motion, controller=controller, compiled=compiled):
                 s = build_run(sc, controller, exo=exo, hydraulics=hyd, motion=motion, progress=False)
                 options = replace(s.options, compiled_loop=compiled)
+                c0 = time.process_time()
                 t0 = time.perf_counter()
                 result = sim.simulate(s.plant, s.controller, s.x0, options, controller_exo=s.controller_exo)
                 wall = time.perf_counter() - t0
-                return wall, options.n_steps, options.n_steps * options.dt, float(result.log["t"][-1])
+                cpu = time.process_time() - c0
+                return wall, options.n_steps, options.n_steps * options.dt, float(result.log["t"][-1]), cpu
 
             run(scenario.with_times(warmup_duration))
-            walls, simulated, n_steps, last_log_t = [], 0.0, 0, 0.0
+            walls, cpus, simulated, n_steps, last_log_t = [], [], 0.0, 0, 0.0
             for _ in range(repeats):
-                wall, n_steps, simulated, last_log_t = run(scenario)
+                wall, n_steps, simulated, last_log_t, cpu = run(scenario)
                 walls.append(wall)
+                cpus.append(cpu)
                 if mj is not None and key == "FARC+C2":
-                    out["mujoco_batches_us"] += [MJ.rk4_step_batch(mj, mj_steps) for _ in range(mj_batches)]
+                    cpu_batches = out["mujoco_batches_cpu_us"]
+                    out["mujoco_batches_us"] += [
+                        MJ.rk4_step_batch(mj, mj_steps, cpu_batches) for _ in range(mj_batches)
+                    ]
             step = summarize(np.array(walls) / n_steps * 1e6)
             figures = {
                 "wall_s": walls,
@@ -256,6 +262,7 @@ def bench_closed_loop(
                 "steps": n_steps,
                 "step": step,
                 "real_time_factor": simulated / float(np.median(walls)),
+                "cpu_step_us": float(np.median(cpus)) / n_steps * 1e6,
             }
             out["by_controller"][key][phase] = figures
             if key == "FARC+C2":
@@ -276,7 +283,9 @@ CLOSED_LOOPS = (
 def bench_cold_start(timeout: float = 600.0) -> dict:
     """The first run with an empty numba cache: ``exo-pin run set2_lsp --controller FARC+C2
     --set duration_s=0.2`` in a subprocess with NUMBA_CACHE_DIR a fresh folder [s wall], then
-    the same command again (the cache warm), and whether the first printed the compile notice."""
+    the same command again (the cache warm), and whether the first printed the compile notice;
+    ``*_cpu_s``: the subprocess's CPU time (user + system) [s], which other jobs on the machine
+    do not inflate."""
     import tempfile
 
     out: dict = {}
@@ -285,9 +294,14 @@ def bench_cold_start(timeout: float = 600.0) -> dict:
         for key in ("cold_s", "warm_s"):
             cmd = [sys.executable, "-m", "exo_pin.cli", "run", "set2_lsp", "--controller", "FARC+C2"]
             cmd += ["--set", "duration_s=0.2", "--out", str(Path(tmp) / key)]
+            import resource
+
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
             done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
             out[key] = time.perf_counter() - t0
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            out[key.replace("_s", "_cpu_s")] = (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime)
             if done.returncode != 0:
                 raise RuntimeError(f"cold-start run failed ({done.returncode}): {done.stderr[-2000:]}")
             if key == "cold_s":
@@ -387,11 +401,14 @@ GOALS_TEXT = {
 def _goals(results: dict) -> list[dict]:
     """Each acceptance goal with the measured figure and whether it is met (None: not measured)."""
     goals = []
+    cpu = results.get("closed_loop_step_cpu_us", {})
+    mj_cpu = results.get("mujoco_rk4_step_cpu_us")
     for phase, rtf in results["real_time_factor"].items():
         goals.append(
             {
                 "figure": f"real-time factor, FARC+C2 closed loop {phase}",
                 "value": rtf,
+                "cpu_value": 100.0 / cpu[phase] if phase in cpu else None,
                 "unit": "",
                 "goal": GOALS_TEXT["real_time_factor"],
                 "met": rtf >= 4.0,
@@ -423,6 +440,7 @@ def _goals(results: dict) -> list[dict]:
             {
                 "figure": f"closed-loop step / MuJoCo RK4 step {phase}",
                 "value": ratio,
+                "cpu_value": cpu[phase] / mj_cpu if phase in cpu and mj_cpu else None,
                 "unit": "x",
                 "goal": GOALS_TEXT["closed_loop_vs_mujoco"],
                 "met": None if ratio is None else ratio <= 1.5,
@@ -433,6 +451,7 @@ def _goals(results: dict) -> list[dict]:
         {
             "figure": "cold start, exo-pin run set2_lsp FARC+C2 0.2 s",
             "value": None if cold is None else cold["cold_s"],
+            "cpu_value": None if cold is None else cold["cold_cpu_s"],
             "unit": " s",
             "goal": GOALS_TEXT["cold_start"],
             "met": None if cold is None else cold["cold_s"] <= 30.0,
@@ -557,7 +576,10 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"\nclosed loop FARC+C2, 10 kHz, RK4 plant, set2_*.toml, {loop['duration']} s simulated x {loop['repeats']} runs"
     )
+    mj_cpu = float(np.median(cl["mujoco_batches_cpu_us"])) if cl["mujoco_batches_cpu_us"] else None
     print(f"MuJoCo RK4 step (same chain, both soles welded, dt 1e-4 s): {mj_text}")
+    if mj_cpu:
+        print(f"  its CPU time per step: {mj_cpu:.2f} µs (the CPU columns below: process time, load-free)")
     print(f"{'loop':<17} {'phase':<5} {'step µs':>9}  {'[min .. max]':<20} {'RTF':>6}  {'/ MuJoCo step':>13}")
     for key, by_phase in cl["by_controller"].items():
         for phase in ("LSP", "DSP"):
@@ -565,9 +587,10 @@ def main(argv: list[str] | None = None) -> int:
             step = c["step"]
             walls = np.array(c["wall_s"]) / c["steps"] * 1e6
             ratio = f"{step.median_us / mj_step.median_us:12.2f}x" if mj_step else f"{'n/a':>13}"
+            cpu_ratio = f"{c['cpu_step_us'] / mj_cpu:6.2f}x" if mj_cpu else "n/a"
             print(
                 f"{key:<17} {phase:<5} {step.median_us:9.1f}  [{walls.min():.1f} .. {walls.max():.1f}]{'':<4} "
-                f"{c['real_time_factor']:6.2f}  {ratio}"
+                f"{c['real_time_factor']:6.2f}  {ratio}   CPU {c['cpu_step_us']:5.1f} µs ({cpu_ratio})"
             )
     print("\nsweep throughput (4 runs of set2_lsp FARC+C2, exo_pin.sweep.run_sweep)")
     for n, r in sw.items():
@@ -575,7 +598,8 @@ def main(argv: list[str] | None = None) -> int:
     if cold is not None:
         print(
             f"\ncold start (empty numba cache, exo-pin run set2_lsp --controller FARC+C2 --set duration_s=0.2): "
-            f"{cold['cold_s']:.1f} s wall, warm {cold['warm_s']:.1f} s; notice printed: {cold['notice']}"
+            f"{cold['cold_s']:.1f} s wall ({cold['cold_cpu_s']:.1f} s CPU), warm {cold['warm_s']:.1f} s; "
+            f"notice printed: {cold['notice']}"
         )
 
     # ------------------------------------------------------------------ JSON
@@ -600,7 +624,11 @@ def main(argv: list[str] | None = None) -> int:
         "closed_loop_step_us": {p: cl[p]["step"].median_us for p in ("LSP", "DSP")},
         "closed_loop_by_controller": {
             key: {
-                p: {"step_us": f[p]["step"].median_us, "real_time_factor": f[p]["real_time_factor"]}
+                p: {
+                    "step_us": f[p]["step"].median_us,
+                    "real_time_factor": f[p]["real_time_factor"],
+                    "cpu_step_us": f[p]["cpu_step_us"],
+                }
                 for p in ("LSP", "DSP")
             }
             for key, f in cl["by_controller"].items()
@@ -622,6 +650,8 @@ def main(argv: list[str] | None = None) -> int:
             for p in ("LSP", "DSP")
         },
         "mujoco_rk4_step_us": mj_step.median_us if mj_step else None,
+        "mujoco_rk4_step_cpu_us": mj_cpu,
+        "closed_loop_step_cpu_us": {p: cl[p]["cpu_step_us"] for p in ("LSP", "DSP")},
         "mujoco": (
             {
                 "step": mj_step.spread(),
@@ -686,7 +716,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     results["goals"] = _goals(results)
 
-    print(f"\n{'acceptance goal':<50} {'measured':>10}  {'goal':<26} status")
+    print(f"\n{'acceptance goal':<50} {'measured':>10}  {'goal':<26} status   (on CPU time)")
     for g in results["goals"]:
         value = (
             "n/a"
@@ -694,7 +724,8 @@ def main(argv: list[str] | None = None) -> int:
             else f"{g['value']:.2f}{(' ' + g['unit']) if g['unit'] == 'µs' else g['unit']}"
         )
         status = {True: "met", False: "NOT met", None: "not measured"}[g["met"]]
-        print(f"{g['figure']:<50} {value:>10}  {g['goal']:<26} {status}")
+        on_cpu = f"   ({g['cpu_value']:.2f})" if g.get("cpu_value") is not None else ""
+        print(f"{g['figure']:<50} {value:>10}  {g['goal']:<26} {status}{on_cpu}")
     load = results["machine"]["load_average_end"][0]
     cores = results["machine"]["cpu_count"] or 1
     print(
