@@ -32,12 +32,12 @@ with exo_pin.limited_blas_threads():
 out["after_block"] = blas()
 from exo_pin import sim
 seen = []
-real = sim.Plant.advance
-def spy(self, *a, **k):
+real = sim.Plant.interaction  # called inside simulate on both paths (the compiled loop
+def spy(self, *a, **k):      # calls no Plant.advance)
     if not seen:
         seen.append(blas())
     return real(self, *a, **k)
-sim.Plant.advance = spy
+sim.Plant.interaction = spy
 from exo_pin import human, phases
 from exo_pin.control import build_controller
 exo = exo_pin.ExoModel.from_urdf()
