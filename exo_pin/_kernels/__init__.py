@@ -255,6 +255,9 @@ KERNELS: tuple[KernelEntry, ...] = (
         "tests/test_compiled_loop.py::test_compiled_loop_in_every_phase",
         {
             "loop.run_steps": "exo_pin.sim.simulate",
+            "plant.planar_sim_step_in": "exo_pin.sim.simulate",
+            "plant.planar_rk4_in": "exo_pin.plant.Plant",
+            "plant.stage_views": "exo_pin.plant.Plant",
             "loop.cascade_tick": "exo_pin.control.controller.CascadeController",
         },
     ),

@@ -31,7 +31,7 @@ from .arc import TICK_OK, c2_tick
 from .filters import filter_step, filtered_difference
 from .hydraulics import length_and_arm
 from .intent import farc_intent
-from .plant import planar_sim_step
+from .plant import planar_sim_step_in, stage_views, state_nv
 
 # The high and low levels of a cascade (cascade_tick's ``levels``).
 HIGH_FARC, HIGH_GRID = 0, 1
@@ -327,6 +327,7 @@ def run_steps(
     gridded = HP.shape[0] > 1
     n = x.shape[0]
     nv = 9
+    views = stage_views(W, si, state_nv(n, si), JT.shape[0])  # once per call, not per step
     ic[IC_ROWS] = 0
     while ic[IC_STEP] < ic[IC_END]:
         step = ic[IC_STEP]
@@ -346,9 +347,9 @@ def run_steps(
             ic[IC_SAMPLE] += 1
         ic[IC_WANT] = 1 if want else 0
         t_next = (step + 1) * dt
-        status, _ = planar_sim_step(
+        status, _ = planar_sim_step_in(
             x, u, t, t_next, dt, Hh, gridded, HP, HV, fc[FC_INV_SPACING], T0, T1, out,
-            JT, JI, FT, FP, KS, fr, W, si, K, xs, aux0, info, F27,
+            JT, JI, FT, FP, KS, fr, W, si, K, xs, aux0, info, F27, views,
         )  # fmt: skip
         res_ok = info[5]
         if status != 0 or res_ok % 2.0 != 1.0 or (human and res_ok >= 2.0):

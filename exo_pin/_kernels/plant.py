@@ -11,13 +11,11 @@ arguments (the packed arrays of :func:`pack`). It also holds the stage's parts t
 Pinocchio-fed stage (:mod:`exo_pin._kernels.pinocchio_stage`, for robots the planar kernel does
 not cover) shares.
 
-The references these kernels must match (to round-off; tests/test_fast_paths.py holds them to
-1e-9): the plant's reference path ``Plant(backend="reference")``, i.e.
-:func:`exo_pin.hydraulics.pressure_derivatives`, :func:`~exo_pin.hydraulics.joint_torques`,
+The references (tests/test_fast_paths.py holds them to 1e-9): ``Plant(backend="reference")``,
+i.e. :func:`exo_pin.hydraulics.pressure_derivatives`, :func:`~exo_pin.hydraulics.joint_torques`,
 :func:`~exo_pin.hydraulics.friction_torques`, :func:`~exo_pin.hydraulics.valve_derivatives`,
-:func:`exo_pin.interface.exo_interaction_state` with
-:func:`~exo_pin.interface.interaction_wrench`, and :func:`exo_pin.constrained.forward_dynamics`.
-Operations are written in the references' order, so most results agree bit for bit.
+:func:`exo_pin.interface.exo_interaction_state` with :func:`~exo_pin.interface.interaction_wrench`,
+:func:`exo_pin.constrained.forward_dynamics`; in the references' order (mostly bit for bit).
 """
 
 from __future__ import annotations
@@ -43,17 +41,13 @@ NON_FINITE = 1
 HUMAN_OUT_OF_RANGE = 4  # status: a time outside the human's grid
 
 # ----------------------------------------------------------------------------- packing
-# The plant's constant data travel in two arrays (fewer arguments: a compiled call costs
-# about 0.1 us per argument). W (float64): the hydraulic parameters (PACKED_ROWS x 6,
-# HydraulicParameters.packed), actuation B (nv x 6), interface gains (2 x 9), then the outputs
-# tau (6), F_hm (9), x_e (9), 3 spare, lambda (up to 12), then the planar stage's scratch.
-# si (int64): valve dynamics, human, damping flags, m, cavitation flag, then crow (m), cidx (m)
-# and the interaction frames' support columns (3 x nv). After the gains, W holds the friction
-# coefficient of each constraint row (MAX_ROWS; a sliding contact's normal row, else 0), then
-# the wearer's foot-plate loads (WEARER_SIZE): a flag, the cuffs' (x, y) in their soles'
-# frames (2 x 2), and per stage time of an RK4 step (t, t + dt/2, t + dt) the loads
-# (F_L [N], cop_L [m], F_R, cop_R) that the caller writes before each call
-# (exo_pin.human.wearer; exo_pin._kernels.plant_backend).
+# The plant's constant data travel in two arrays (a compiled call costs ~0.1 us per argument).
+# W (float64): hydraulics (PACKED_ROWS x 6), B (nv x 6), interface gains (2 x 9), per constraint
+# row its sliding friction coefficient (MAX_ROWS), the wearer's block (WEARER_SIZE: a flag, the
+# cuffs' (x, y) in their soles' frames (2 x 2), per RK4 stage time (F_L, cop_L, F_R, cop_R),
+# written by the caller: exo_pin.human.wearer), then the outputs tau (6), F_hm (9), x_e (9),
+# 3 spare, lambda (up to 12), then the stages' scratch. si (int64): valve dynamics, human,
+# damping, m, cavitation, then crow (m), cidx (m), the interaction frames' support (3 x nv).
 W_HYD = 0
 W_B = W_HYD + PACKED_ROWS * 6
 MAX_ROWS = 12
@@ -170,8 +164,7 @@ def nan_sum(x, n):
 
 @njit(cache=True, nogil=True, inline="always")
 def state_nv(n, si):
-    """nv of a state of length n: ``n = 2 nv + 12`` (P1, P2) ``+ 12`` with valve dynamics
-    (x_v, x_v') ``+ 12`` with cavitation (the voids), in that order after q, v."""
+    """nv of a state of length n = 2 nv + 12 (P1, P2) [+ 12 valve] [+ 12 voids]."""
     return (n - 12 - (12 if si[I_VALVE] != 0 else 0) - (12 if si[I_CAVITATION] != 0 else 0)) // 2
 
 
@@ -215,10 +208,8 @@ def rk4_update(x0, K, stage, dt, out):
 # ----------------------------------------------------------------------------- stage parts
 @njit(cache=True, nogil=True)
 def actuation(hp, xs, u, nv, valve_dynamics, tau, dx, si):
-    """The cylinders' part of a stage at state xs (DESIGN.md section 8): chamber-pressure
-    derivatives (and the valve's, with valve dynamics, and the voids', with cavitation) into
-    dx, joint torques [N m] into tau (6,). Returns 0.0, or NaN when a torque is not finite (to
-    add to a finiteness sum)."""
+    """The cylinders' part of a stage at xs: the chambers' (valve's, voids') derivatives into
+    dx, joint torques [N m] into tau (6,). 0.0, or NaN when a torque is not finite."""
     s = 2 * nv
     x_v = xs[s + 12 : s + 18] if valve_dynamics else u
     if si[I_CAVITATION] != 0:
@@ -267,10 +258,8 @@ def actuated_force(B, tau, nle, rhs):
 
 @njit(cache=True, nogil=True, inline="always")
 def interface_force(h_pose, h_vel, ep, ev, Jh, gains, si, F, rhs):
-    """The interface wrench F (9,) (Eq. 28) from the interaction frames' poses ep, velocities
-    ev (9,) and the human's h_pose, h_vel, and ``rhs += J_hm^T F_hm`` with Jh (3, 3, nv) their
-    planar Jacobians. Returns 0.0, or NaN when F or h_vel is not finite (to add to a
-    finiteness sum)."""
+    """The interface wrench F (9,) (Eq. 28) from the frames' poses ep, velocities ev (9,), the
+    human's h_pose, h_vel; ``rhs += J_hm^T F`` (Jh (3, 3, nv)). 0.0, or NaN when not finite."""
     finite = 0.0
     spring_wrench(h_pose, h_vel, ep, ev, gains, si[I_DAMPED] != 0, F)
     for i in range(9):
@@ -312,10 +301,9 @@ def planar_supported(si):
 
 
 @njit(cache=True, nogil=True)
-def _stage_views(W, si, nv, nj):
-    """Views of W's blocks for :func:`_stage_core`: (hp, B, gains, aux, friction, wearer) and the work arrays
-    (M, nle, G, rhs, ev, Jh, Jc, gamma, Jf, af, pose, work, L, X, y, A, b, Jforce) in its scratch block.
-    Made once per call of the compiled entry points (a reshape costs ~20 ns)."""
+def stage_views(W, si, nv, nj):
+    """Views of W's blocks for :func:`_stage_core` ((hp, B, gains, aux, friction, wearer), and
+    the work arrays in its scratch block): made once per compiled call (about 0.5 us)."""
     m = si[I_M]
     hp, B, gains, aux = packed_views(W, nv)
     o = _aux_offset(nv) + AUX_SIZE
@@ -363,13 +351,13 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
     """The plant's state derivative at xs into K[row] on the planar kernel (as
     :func:`plant_stage`, without the RK4 update). Returns OK, NON_FINITE, NOT_PD or SINGULAR."""
     nv = state_nv(xs.shape[0], si)
-    consts, ws = _stage_views(W, si, nv, JT.shape[0])
+    consts, ws = stage_views(W, si, nv, JT.shape[0])
     return _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, K[row], 0)
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx, hs):
-    """:func:`planar_stage` with W's views made (:func:`_stage_views`); the derivative into dx.
+    """:func:`planar_stage` with W's views made (:func:`stage_views`); the derivative into dx.
     hs: which of the step's stage times (0, 1, 2: t, t + dt/2, t + dt) for the wearer's loads."""
     nv = state_nv(xs.shape[0], si)
     hp, B, gains, aux, friction, wearer = consts
@@ -435,9 +423,16 @@ def planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
     (OK, -1), or (status, stage) of the first failing evaluation (the caller then redoes the
     step on the reference path, which raises the documented error).
     """
+    views = stage_views(W, si, state_nv(xs.shape[0], si), JT.shape[0])
+    return planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views):
+    """:func:`planar_rk4` with ``views`` = :func:`stage_views`' (the compiled loop's, once per call)."""
     nv = state_nv(xs.shape[0], si)
     w_aux = _aux_offset(nv)
-    consts, ws = _stage_views(W, si, nv, JT.shape[0])
+    consts, ws = views
     for stage in range(4):
         hs = 0 if stage == 0 else (1 if stage < 3 else 2)
         src = x if stage == 0 else xs
@@ -456,15 +451,14 @@ def planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
 
 @njit(cache=True, nogil=True)
 def planar_interaction(q, v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
-    """The interface wrench at (q, v) on the planar kernel (Plant.interaction): out (27,) =
-    F_hm (9), x_e (9), x_e' (9)."""
+    """The interface wrench at (q, v) (Plant.interaction): out (27,) = F_hm, x_e, x_e' (9 each)."""
     _kpl.forward(JT, JI, q, v, KS)
     _interaction_here(v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out)
 
 
 @njit(cache=True, nogil=True)
 def _interaction_here(v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
-    """:func:`planar_interaction` with the kinematics already in KS (forward at (q, v))."""
+    """:func:`planar_interaction` with KS already at (q, v)."""
     nv = v.shape[0]
     Jh = np.empty((3, 3, nv))
     planar_interface_kinematics(JT, JI, FT, FP, KS, fr, v, Jh, out[9:18], out[18:27], np.empty(5))
@@ -524,16 +518,26 @@ def planar_sim_step(
     """What the simulator does per plant step, in one call: :func:`planar_rk4` into ``out``,
     then at the new state the invariants and the next measurement's interface wrench.
 
-    The human's samples at t, t + dt/2, t + dt (rows 0..5 of Hh (8, 9)) and at t_next (rows
-    6, 7) are sampled here from the grid HP, HV (:func:`human_sample`) when ``grid``, else
-    given in Hh (rows 6, 7 only used when t_next != t + dt).
-    info (6,) receives: finite (1.0 when every entry of out is finite, else 0.0), the smallest
-    and largest chamber pressure [Pa], the position and velocity constraint residuals
-    (:func:`planar_constraint_residual` against T0, T1), and 1.0 when that residual was
-    computable (targets rotating about z). F27 (27,) receives :func:`planar_interaction` at
-    (t_next, out) (without a human: 0).
-    Returns (status, stage) as :func:`planar_rk4`, or (HUMAN_OUT_OF_RANGE, -1).
-    """
+    The human at t, t + dt/2, t + dt (Hh (8, 9) rows 0..5) and t_next (rows 6, 7) is sampled
+    from the grid HP, HV (:func:`human_sample`) when ``grid``, else given in Hh. info (6,):
+    finite (1.0 / 0.0), the smallest and largest chamber pressure [Pa], the position and
+    velocity residuals (:func:`planar_constraint_residual`, T0, T1), 1.0 when computable
+    (targets rotating about z; + 2.0 when the next wrench is not finite). F27 (27,):
+    :func:`planar_interaction` at (t_next, out) (0 without a human). Returns (status, stage)
+    as :func:`planar_rk4`, or (HUMAN_OUT_OF_RANGE, -1)."""
+    views = stage_views(W, si, state_nv(x.shape[0], si), JT.shape[0])
+    return planar_sim_step_in(
+        x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, out, JT, JI, FT, FP, KS, fr, W, si, K, xs,
+        aux0, info, F27, views,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always")
+def planar_sim_step_in(
+    x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, out, JT, JI, FT, FP, KS, fr, W, si, K, xs,
+    aux0, info, F27, views,
+):  # fmt: skip
+    """:func:`planar_sim_step` with ``views`` = :func:`stage_views`'."""
     end = t + dt
     hrow = 4 if t_next == end else 6
     if grid and si[I_HUMAN] != 0:
@@ -545,7 +549,7 @@ def planar_sim_step(
             ok = ok and human_sample(HP, HV, inv_spacing, t_next, Hh[6], Hh[7])
         if not ok:
             return HUMAN_OUT_OF_RANGE, -1
-    status, stage = planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0)
+    status, stage = planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views)
     if status != OK:
         return status, stage
     n = out.shape[0]
@@ -587,11 +591,10 @@ def planar_sim_step(
 
 @njit(cache=True, nogil=True)
 def planar_rk4_sampled(x, u, t, dt, Hh, HP, HV, inv_spacing, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
-    """:func:`planar_rk4` with the human's samples at t, t + dt/2, t + dt taken from its grid
-    (:func:`human_sample`) into Hh rows 0..5. Returns (HUMAN_OUT_OF_RANGE, -1) outside it."""
+    """:func:`planar_rk4` with the human at t, t + dt/2, t + dt from its grid into Hh rows 0..5
+    (:func:`human_sample`). Returns (HUMAN_OUT_OF_RANGE, -1) outside it."""
     ok = human_sample(HP, HV, inv_spacing, t, Hh[0], Hh[1])
     ok = ok and human_sample(HP, HV, inv_spacing, t + 0.5 * dt, Hh[2], Hh[3])
-    ok = ok and human_sample(HP, HV, inv_spacing, t + dt, Hh[4], Hh[5])
-    if not ok:
+    if not (ok and human_sample(HP, HV, inv_spacing, t + dt, Hh[4], Hh[5])):
         return HUMAN_OUT_OF_RANGE, -1
     return planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0)
