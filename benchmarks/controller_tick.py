@@ -25,12 +25,85 @@ from exo_pin.control.controller import ControllerContext, Measurement
 from exo_pin.control.presets import build_controller
 
 
+def _clock():
+    """clock_gettime(CLOCK_MONOTONIC) callable from numba's nopython mode (through ctypes):
+    ``now(buf)`` [ns] with buf an int64 array (2,)."""
+    import ctypes
+
+    from numba import njit
+
+    libc = ctypes.CDLL(None)
+    gettime = libc.clock_gettime
+    gettime.argtypes = [ctypes.c_int, ctypes.c_void_p]
+    gettime.restype = ctypes.c_int
+
+    @njit
+    def now(buf):
+        gettime(1, buf.ctypes)  # CLOCK_MONOTONIC
+        return buf[0] * 1e9 + buf[1]
+
+    return now
+
+
+_TIMED = None
+
+
+def _timed_ticks_kernel():
+    """A compiled loop of ``warmup + n`` control periods, each the compiled loop's tick
+    (``cascade_tick``, timed with a monotonic clock inside the kernel, ~20 ns per reading)
+    then the plant's simulator step (not timed): the tick as the compiled loop runs it,
+    without Python's call overhead."""
+    global _TIMED
+    if _TIMED is not None:
+        return _TIMED
+    from numba import njit
+
+    from exo_pin._kernels import loop as kl
+    from exo_pin._kernels import plant as kp
+
+    now = _clock()
+
+    @njit
+    def timed(
+        n, warmup, ic, fc, x, F, u, pc, Hh, HP, HV, T0, T1, out, farc, flt, c2h, c2s, c1, grid, buf, costs
+    ):
+        JT, JI, FT, FP, KS, fr, W, si, K, xs, aux0, info, F27 = pc
+        views = kp.stage_views(W, si, kp.state_nv(x.shape[0], si), JT.shape[0])
+        dt = fc[kl.FC_DT]
+        for k in range(warmup + n):
+            t = k * dt
+            a = now(buf)
+            status = kl.cascade_tick(
+                ic, x[0:9], x[9:18], x[18:24], x[24:30], F, farc, flt, c2h, c2s, c1, grid, t, u
+            )
+            b = now(buf)
+            if status != kl.TICK_DONE:
+                return k
+            if k >= warmup:
+                costs[k - warmup] = (b - a) * 1e-3
+            st, _ = kp.planar_sim_step_in(
+                x, u, t, (k + 1) * dt, dt, Hh, HP.shape[0] > 1, HP, HV, fc[kl.FC_INV_SPACING], T0, T1, out,
+                JT, JI, FT, FP, KS, fr, W, si, K, xs, aux0, info, F27, views,
+            )  # fmt: skip
+            if st != 0:
+                return k
+            for i in range(x.shape[0]):
+                x[i] = out[i]
+            for i in range(9):
+                F[i] = F27[i]
+        return -1
+
+    _TIMED = timed
+    return timed
+
+
 def tick_costs(
     phase_name: str, controller_name: str, ticks: int, warmup: int = 300, compiled: bool = False
 ) -> dict:
-    """Median and p99 [µs] of one tick. ``compiled``: the tick the compiled loop runs
-    (:meth:`exo_pin.compiled_loop.CompiledLoop.compiled_tick`: one call of
-    ``exo_pin._kernels.loop.cascade_tick``); else ``controller.step`` (the protocol, per step)."""
+    """Median and p99 [µs] of one tick. ``compiled``: the tick as the compiled loop runs it
+    (``exo_pin._kernels.loop.cascade_tick`` inside a compiled loop with the plant's step,
+    timed there: :func:`_timed_ticks_kernel`); else ``controller.step`` (the protocol, per
+    step, timed from Python)."""
     exo = exo_pin.ExoModel.from_urdf()
     hyd = hy.HydraulicParameters.from_toml()
     phase = P.phase_by_name(phase_name)
@@ -49,26 +122,24 @@ def tick_costs(
 
     ctrl.reset(ControllerContext(exo, hyd, phase, dt, measure(0.0, x), dict(plant.contact_targets)))
     step = ctrl.step
-    if compiled:
+    if compiled:  # the tick inside a compiled loop, timed there
         from exo_pin.compiled_loop import CompiledLoop
 
         options = sim.SimulationOptions(duration=(ticks + warmup) * dt, progress=False)
         loop = CompiledLoop.prepare(plant, ctrl, None, options)
         assert loop is not None, f"{controller_name} {phase_name}: the compiled loop does not apply"
-        tick = loop.compiled_tick()
+        a = loop.arguments(x, plant.interaction(0.0, x[L.q], x[L.v])[0])
+        costs = np.empty(ticks)
+        stop = _timed_ticks_kernel()(ticks, warmup, *a[:12], *a[14:20], np.zeros(2, dtype=np.int64), costs)
+        assert stop == -1, f"{controller_name} {phase_name}: the tick or the plant stopped at tick {stop}"
+        return {"median": float(np.median(costs)), "p99": float(np.percentile(costs, 99)), "ticks": ticks}
     costs = np.empty(ticks)
     for k in range(warmup + ticks):
         t = k * dt
         m = measure(t, x)
-        if compiled:
-            xk, F = x, m.F_hm
-            t0 = time.perf_counter_ns()
-            u = tick(t, xk, F)
-            t1 = time.perf_counter_ns()
-        else:
-            t0 = time.perf_counter_ns()
-            u = step(t, m)
-            t1 = time.perf_counter_ns()
+        t0 = time.perf_counter_ns()
+        u = step(t, m)
+        t1 = time.perf_counter_ns()
         if k >= warmup:
             costs[k - warmup] = (t1 - t0) * 1e-3
         x = plant.rk4_step(t, x, u, dt)

@@ -239,6 +239,18 @@ class CompiledLoop:
             self.T0, self.T1, self.out, self.feet_i, self.feet_f, *self._controller_arrays(), self.LB,
         )  # fmt: skip
 
+    def arguments(self, x: np.ndarray, F: np.ndarray) -> tuple:
+        """The arguments of :func:`exo_pin._kernels.loop.run_steps` from state x (n,) with the
+        interface wrench F (9,) there, in its order (copies of x and F; the controllers'
+        states are theirs, as in :meth:`run`): for the benchmarks' own kernels."""
+        self.x[:] = x
+        self.F[:] = F
+        self.ic[_kl.IC_HAVE_F] = 1
+        return (
+            self.ic, self.fc, self.x, self.F, self.u, self.pc, self.Hh, self.HP, self.HV, self.T0, self.T1,
+            self.out, self.feet_i, self.feet_f, *self._controller_arrays(), self.LB,
+        )  # fmt: skip
+
     def compiled_tick(self):
         """The controller's tick as the loop runs it (:func:`exo_pin._kernels.loop.cascade_tick`),
         as a function ``tick(t, x, F) -> u``: the command (6,) [V] at t [s] from the state x (n,)
