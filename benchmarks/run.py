@@ -316,11 +316,12 @@ mode = "grid"
 duration_s = {duration}
 [parameters]
 "payload.mass_kg" = [0.0, 1.0, 2.0, 2.72]
+"interface.damping_translational_Ns_per_m" = [0.0, 10.0]
 """
 
 
 def bench_sweep(duration: float, workers: tuple[int, ...] = (1, 2)) -> dict:
-    """Sweep throughput: 4 runs of set2_lsp FARC+C2 (``duration`` [s] each) through
+    """Sweep throughput: 8 runs of set2_lsp FARC+C2 (``duration`` [s] each) through
     :func:`exo_pin.sweep.run_sweep` with 1 and 2 worker processes: the wall time [s] and runs
     per minute of each (workers start with the numba cache warm)."""
     import tempfile
@@ -513,7 +514,7 @@ def main(argv: list[str] | None = None) -> int:
     pl = bench_plant(exo, reps, slow_reps, mj)
     tk = bench_controller_ticks(**ticks)
     cl = bench_closed_loop(exo, **loop, mj=mj, motions=motions)
-    sw = bench_sweep(0.05 if quick else 0.5)
+    sw = bench_sweep(0.05 if quick else 2.0)
     cold = None if quick and not args.cold_start else bench_cold_start()
     mj_step = summarize(cl["mujoco_batches_us"]) if mj is not None else None
 
@@ -592,7 +593,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{key:<17} {phase:<5} {step.median_us:9.1f}  [{walls.min():.1f} .. {walls.max():.1f}]{'':<4} "
                 f"{c['real_time_factor']:6.2f}  {ratio}   CPU {c['cpu_step_us']:5.1f} µs ({cpu_ratio})"
             )
-    print("\nsweep throughput (4 runs of set2_lsp FARC+C2, exo_pin.sweep.run_sweep)")
+    print("\nsweep throughput (8 runs of set2_lsp FARC+C2, exo_pin.sweep.run_sweep)")
     for n, r in sw.items():
         print(f"  {n} worker(s): {r['wall_s']:6.1f} s wall, {r['runs_per_minute']:6.1f} runs/min")
     if cold is not None:

@@ -219,7 +219,7 @@ def test_run_quick_writes_every_figure(tmp_path):
     for by_phase in out["closed_loop_by_controller"].values():
         assert all(_positive(r["step_us"]) and _positive(r["real_time_factor"]) for r in by_phase.values())
     assert set(out["sweep_throughput"]) == {"1", "2"}
-    assert all(r["runs"] == 4 and _positive(r["runs_per_minute"]) for r in out["sweep_throughput"].values())
+    assert all(r["runs"] == 8 and _positive(r["runs_per_minute"]) for r in out["sweep_throughput"].values())
     assert out["cold_start"] is None, "--quick leaves the cold start out"
     assert "acceptance goal" in proc.stdout
 
