@@ -251,23 +251,6 @@ class CompiledLoop:
             self.out, self.feet_i, self.feet_f, *self._controller_arrays(), self.LB,
         )  # fmt: skip
 
-    def compiled_tick(self):
-        """The controller's tick as the loop runs it (:func:`exo_pin._kernels.loop.cascade_tick`),
-        as a function ``tick(t, x, F) -> u``: the command (6,) [V] at t [s] from the state x (n,)
-        and the interface wrench F (9,). The controllers' states advance in the loop's buffers
-        (for the benchmarks: the controller objects are not synced)."""
-        arrays = self._controller_arrays()
-        ic, u = self.ic, np.zeros(6)
-        run = _kl.cascade_tick
-
-        def tick(t: float, x: np.ndarray, F: np.ndarray) -> np.ndarray:
-            status = run(ic, x[0:9], x[9:18], x[18:24], x[24:30], F, *arrays, t, u)
-            if status != _kl.TICK_DONE:
-                raise self._tick_error(t, F, self.plant.phase)
-            return u
-
-        return tick
-
     @property
     def time(self) -> float:
         """The time of the step the loop is at [s]."""
