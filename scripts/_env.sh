@@ -14,5 +14,11 @@ if [ ! -f "$stamp" ] || [ "$ROOT/pyproject.toml" -nt "$stamp" ]; then
   echo "[exo_pin] installing exo_pin$EXTRAS into $VENV"
   "$VENV/bin/python" -m pip install --quiet -e "$ROOT$EXTRAS" 2>&1 | grep -v '^WARNING: Location' || true
   "$VENV/bin/python" -c "import exo_pin" && touch "$stamp"
+  # Compile the closed loop's kernels now (numba caches them), so that the first run is warm.
+  echo "[exo_pin] compiling the kernels (about 30 s, once per install)"
+  warm="$(mktemp -d)"
+  "$VENV/bin/exo-pin" run set2_lsp --controller FARC+C2 --set duration_s=0.01 --out "$warm/run" \
+    --no-progress > /dev/null 2>&1 || echo "[exo_pin] (the kernels compile on the first run instead)"
+  rm -rf "$warm"
 fi
 PY="$VENV/bin/python"
