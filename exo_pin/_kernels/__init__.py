@@ -24,6 +24,8 @@ Modules, by concept:
 ``arc``             C2's per-sample arithmetic and its fused tick (Eqs. 39-45)
 ``intent``          FARC's update and its inverse kinematics (Eqs. 36-37)
 ``filters``         the differentiators' steps (FARC's state-variable filter, C1's difference)
+``loop``            the compiled closed loop: the built-in cascades' tick and many plant steps
+``cache``           where numba caches them (the install, the user's cache folder, a temporary one)
 =================== ===================================================================
 """
 
@@ -31,7 +33,11 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from .cache import configure_cache
+
 __all__ = ["KERNELS", "KernelEntry"]
+
+configure_cache()  # before the first kernel module: a read-only install caches elsewhere
 
 
 class KernelEntry(NamedTuple):
@@ -244,6 +250,16 @@ KERNELS: tuple[KernelEntry, ...] = (
     *_tested_by(
         _BLOCKS + "test_compiled_filter_step_matches_the_numpy_update",
         {"filters.filter_step": "exo_pin.control.differentiator.StateVariableFilter.update"},
+    ),
+    *_tested_by(
+        "tests/test_compiled_loop.py::test_compiled_loop_in_every_phase",
+        {
+            "loop.run_steps": "exo_pin.sim.simulate",
+            "plant.planar_sim_step_in": "exo_pin.sim.simulate",
+            "plant.planar_rk4_in": "exo_pin.plant.Plant",
+            "plant.stage_views": "exo_pin.plant.Plant",
+            "loop.cascade_tick": "exo_pin.control.controller.CascadeController",
+        },
     ),
     *_tested_by(
         _FAST + "test_compiled_moment_arm_and_filtered_difference_are_bitwise_numpy",
