@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .exceptions import NonFiniteError, ShapeError
+from .exceptions import NonFiniteError, ParameterError, ShapeError
 
 _F64 = np.dtype(np.float64)
 
@@ -68,3 +68,35 @@ def _is_numeric(value) -> bool:
     except (TypeError, ValueError):
         return False
     return True
+
+
+def integer_at_least(name: str, value, minimum: int) -> int:
+    """``value`` as an int >= ``minimum`` (a bool is not an integer); a ParameterError naming
+    ``name`` (e.g. ``"ContactAllocation.unload_samples"``) otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ParameterError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def number_at_least(
+    name: str, value, minimum: float = 0.0, *, strict: bool = False, unit: str = "", none_ok: bool = False
+):
+    """``value`` unchanged if it is a finite number >= ``minimum`` (> with ``strict``; None
+    passes with ``none_ok``); a ParameterError naming ``name`` and the expectation otherwise:
+    "expected a positive number", "expected a number >= 0 [N] or None", ...
+
+    Args:
+        unit: shown after the bound, e.g. ``"[N]"``.
+    """
+    if value is None and none_ok:
+        return value
+    ok = not isinstance(value, bool) and isinstance(value, int | float | np.number) and math.isfinite(value)
+    if ok and (value > minimum if strict else value >= minimum):
+        return value
+    if strict and minimum == 0.0:
+        expected = "a positive number"
+    else:
+        expected = f"a number {'>' if strict else '>='} {minimum:g}"
+    expected += f" {unit}" if unit else ""
+    expected += " or None" if none_ok else ""
+    raise ParameterError(f"{name}: expected {expected}, got {value!r}")

@@ -80,13 +80,13 @@ class BalanceReference:
             blend in [s] (module docstring); 0: no entry blend.
     """
 
-    normal_margin: float = 40.0
-    mu: float = 0.6
-    bandwidth: float = 40.0
-    component: int = 0
-    max_force: float = 80.0
-    entry_blend: float = 0.1
-    point_contact_margin: float = 40.0
+    normal_margin: float = 40.0  # [N]
+    mu: float = 0.6  # [-]
+    bandwidth: float = 40.0  # [rad/s]
+    component: int = 0  # index into F_hm (9,)
+    max_force: float = 80.0  # [N or N m]
+    entry_blend: float = 0.1  # [s]
+    point_contact_margin: float = 40.0  # [N]
 
     def __post_init__(self):
         for name in ("normal_margin", "mu", "bandwidth", "max_force", "entry_blend", "point_contact_margin"):

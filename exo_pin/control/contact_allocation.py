@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import constrained
-from ..exceptions import AllocationError, ParameterError
+from .. import _validate, constrained
+from ..exceptions import AllocationError
 from ..hydraulics import HydraulicParameters, friction_torques
 from .allocation import QPAllocator, allocate_square, double_support_ratio_rows
 
@@ -73,42 +73,63 @@ class ContactAllocation:
     smoothing_samples: int = 0
 
     def __post_init__(self):
-        if not (math.isfinite(self.normal_margin) and self.normal_margin >= 0.0):
-            raise ParameterError(
-                f"ContactAllocation.normal_margin: expected a number >= 0 [N], got {self.normal_margin!r}"
-            )
-        if self.mu is not None and not (math.isfinite(self.mu) and self.mu > 0.0):
-            raise ParameterError(f"ContactAllocation.mu: expected a positive number or None, got {self.mu!r}")
-        if self.point_margin is not None and not (
-            math.isfinite(self.point_margin) and self.point_margin >= 0.0
-        ):
-            raise ParameterError(
-                f"ContactAllocation.point_margin: expected a number >= 0 [N] or None, got {self.point_margin!r}"
-            )
-        if (
-            isinstance(self.unload_samples, bool)
-            or not isinstance(self.unload_samples, int)
-            or self.unload_samples < 1
-        ):
-            raise ParameterError(
-                f"ContactAllocation.unload_samples: expected an integer >= 1, got {self.unload_samples!r}"
-            )
-        if (
-            isinstance(self.smoothing_samples, bool)
-            or not isinstance(self.smoothing_samples, int)
-            or self.smoothing_samples < 0
-        ):
-            raise ParameterError(
-                f"ContactAllocation.smoothing_samples: expected an integer >= 0, got {self.smoothing_samples!r}"
-            )
-        if not (math.isfinite(self.unload_force) and self.unload_force >= 0.0):
-            raise ParameterError(
-                f"ContactAllocation.unload_force: expected a number >= 0 [N], got {self.unload_force!r}"
-            )
-        if not (math.isfinite(self.relax_weight) and self.relax_weight > 0.0):
-            raise ParameterError(
-                f"ContactAllocation.relax_weight: expected a positive number, got {self.relax_weight!r}"
-            )
+        name = "ContactAllocation."
+        _validate.number_at_least(name + "normal_margin", self.normal_margin, unit="[N]")
+        _validate.number_at_least(name + "mu", self.mu, strict=True, none_ok=True)
+        _validate.number_at_least(name + "point_margin", self.point_margin, unit="[N]", none_ok=True)
+        _validate.integer_at_least(name + "unload_samples", self.unload_samples, 1)
+        _validate.integer_at_least(name + "smoothing_samples", self.smoothing_samples, 0)
+        _validate.number_at_least(name + "unload_force", self.unload_force, unit="[N]")
+        _validate.number_at_least(name + "relax_weight", self.relax_weight, strict=True)
+
+
+def _normalised_rows(rows, c: np.ndarray, d: np.ndarray):
+    """The contact rows ``l <= C P <= u`` on the scaled variable p (P = c + d p), each row of
+    unit norm, an infinite bound as +-1e20 (proxsuite's "none"): (r, C (r, 6), l (r,), u (r,)),
+    or (0, None, None, None) without rows."""
+    C0, l0, u0 = rows
+    n_in = len(l0)
+    if not n_in:
+        return 0, None, None, None
+    C = np.asarray(C0, dtype=float) * d
+    shift = np.asarray(C0, dtype=float) @ c
+    norms = np.linalg.norm(C, axis=1)
+    norms[norms == 0.0] = 1.0
+    lo = np.nan_to_num((np.asarray(l0, dtype=float) - shift) / norms, neginf=-1e20, posinf=1e20)
+    hi = np.nan_to_num((np.asarray(u0, dtype=float) - shift) / norms, neginf=-1e20, posinf=1e20)
+    return n_in, C / norms[:, None], lo, hi
+
+
+def _solve_on_the_box(
+    qps: dict, key, eps_abs: float, what: str, problem, *, n_eq, n_in, c, d, tau_d, lower, upper
+):
+    """Solve ``min 1/2 p'Hp + g'p`` s.t. ``A p = b``, ``lo <= C p <= hi``, ``-1 <= p <= 1``
+    with proxsuite (one QP object per ``key`` in ``qps``, warm-started from its previous
+    result) and return P = c + d p [N] (6,); AllocationError naming ``what`` when it fails."""
+    from proxsuite import proxqp
+
+    qp = qps.get(key)
+    box = np.ones(6)
+    if qp is None:
+        qp = proxqp.dense.QP(6, n_eq, n_in, True)
+        qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.max_iter = eps_abs, 0.0, 300
+        qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        qp.settings.verbose = False
+        qp.init(*problem, -box, box)
+        qps[key] = qp
+    else:
+        qp.update(*problem, -box, box)
+    qp.solve()
+    if qp.results.info.status != proxqp.PROXQP_SOLVED:
+        qps.pop(key, None)
+        raise AllocationError(
+            f"{what}: {qp.results.info.status} after {qp.results.info.iter} iterations",
+            tau_d=np.asarray(tau_d),
+            lower=lower,
+            upper=upper,
+            status=str(qp.results.info.status),
+        )
+    return c + d * np.asarray(qp.results.x)
 
 
 class ContactAwareAllocator:
@@ -354,7 +375,6 @@ class _NearestAllocation:
 
     def solve(self, B_r, h, tau_d, target, rows) -> np.ndarray:
         """P_Ld [N] (6,); AllocationError when infeasible."""
-        from proxsuite import proxqp
 
         c, d = self.c, self.d
         A = np.asarray(B_r, dtype=float) * (h * d)
@@ -364,41 +384,21 @@ class _NearestAllocation:
         A, b = A / scale[:, None], b / scale
         H = 2.0 * np.eye(6)
         g = -2.0 * (np.asarray(target, dtype=float) - c) / d
-        C0, l0, u0 = rows
-        n_in = len(l0)
-        if n_in:
-            C = np.asarray(C0, dtype=float) * d
-            shift = np.asarray(C0, dtype=float) @ c
-            norms = np.linalg.norm(C, axis=1)
-            norms[norms == 0.0] = 1.0
-            C = C / norms[:, None]
-            lo = np.nan_to_num((np.asarray(l0, dtype=float) - shift) / norms, neginf=-1e20, posinf=1e20)
-            hi = np.nan_to_num((np.asarray(u0, dtype=float) - shift) / norms, neginf=-1e20, posinf=1e20)
-        else:
-            C = lo = hi = None
-        key = (A.shape[0], n_in)
-        qp = self._qps.get(key)
-        box = np.ones(6)
-        if qp is None:
-            qp = proxqp.dense.QP(6, A.shape[0], n_in, True)
-            qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.max_iter = 1e-10, 0.0, 300
-            qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            qp.settings.verbose = False
-            qp.init(H, g, A, b, C, lo, hi, -box, box)
-            self._qps[key] = qp
-        else:
-            qp.update(H, g, A, b, C, lo, hi, -box, box)
-        qp.solve()
-        if qp.results.info.status != proxqp.PROXQP_SOLVED:
-            self._qps.pop(key, None)
-            raise AllocationError(
-                f"nearest allocation: {qp.results.info.status} after {qp.results.info.iter} iterations",
-                tau_d=np.asarray(tau_d),
-                lower=c - d,
-                upper=c + d,
-                status=str(qp.results.info.status),
-            )
-        return c + d * np.asarray(qp.results.x)
+        n_in, C, lo, hi = _normalised_rows(rows, c, d)
+        return _solve_on_the_box(
+            self._qps,
+            (A.shape[0], n_in),
+            1e-10,
+            "nearest allocation",
+            (H, g, A, b, C, lo, hi),
+            n_eq=A.shape[0],
+            n_in=n_in,
+            c=c,
+            d=d,
+            tau_d=tau_d,
+            lower=c - d,
+            upper=c + d,
+        )
 
 
 class RelaxedAllocation:
@@ -426,7 +426,6 @@ class RelaxedAllocation:
     def solve(self, B_r, h, tau_d, P_plain, rows) -> np.ndarray:
         """P_Ld [N] (6,) for tau_d (k,) given B_r (k, 6), h (6,), the plain P_Ld (6,) and rows
         (C (r, 6), l (r,), u (r,)) on P. Raises AllocationError when infeasible."""
-        from proxsuite import proxqp
 
         c, d = self.c, self.d
         A = np.asarray(B_r, dtype=float) * (h * d)  # tau(P) = A p + tau(c), P = c + d p
@@ -436,41 +435,18 @@ class RelaxedAllocation:
         p_plain = np.clip((np.asarray(P_plain, dtype=float) - c) / d, -1.0, 1.0)
         H = 2.0 * (A.T @ A + self.w * np.eye(6))
         g = 2.0 * (A.T @ r0 - self.w * p_plain)
-        C0, l0, u0 = rows
-        n_in = len(l0)
-        if n_in:
-            C = np.asarray(C0, dtype=float) * d
-            shift = np.asarray(C0, dtype=float) @ c
-            norms = np.linalg.norm(C, axis=1)
-            norms[norms == 0.0] = 1.0
-            C = C / norms[:, None]
-            lo = (np.asarray(l0, dtype=float) - shift) / norms
-            hi = (np.asarray(u0, dtype=float) - shift) / norms
-            lo[~np.isfinite(lo)] = -1e20
-            hi[~np.isfinite(hi)] = 1e20
-        else:
-            C = lo = hi = None
-        qp = self._qps.get(n_in)
-        fresh = qp is None
-        if fresh:
-            qp = proxqp.dense.QP(6, 0, n_in, True)
-            qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.max_iter = 1e-9, 0.0, 300
-            qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            qp.settings.verbose = False
-            self._qps[n_in] = qp
-        box = np.ones(6)
-        if fresh:
-            qp.init(H, g, None, None, C, lo, hi, -box, box)
-        else:
-            qp.update(H, g, None, None, C, lo, hi, -box, box)
-        qp.solve()
-        if qp.results.info.status != proxqp.PROXQP_SOLVED:
-            self._qps.pop(n_in, None)
-            raise AllocationError(
-                f"relaxed allocation: {qp.results.info.status} after {qp.results.info.iter} iterations",
-                tau_d=np.asarray(tau_d),
-                lower=self.lo,
-                upper=self.hi,
-                status=str(qp.results.info.status),
-            )
-        return c + d * np.asarray(qp.results.x)
+        n_in, C, lo, hi = _normalised_rows(rows, c, d)
+        return _solve_on_the_box(
+            self._qps,
+            n_in,
+            1e-9,
+            "relaxed allocation",
+            (H, g, None, None, C, lo, hi),
+            n_eq=0,
+            n_in=n_in,
+            c=c,
+            d=d,
+            tau_d=tau_d,
+            lower=self.lo,
+            upper=self.hi,
+        )
