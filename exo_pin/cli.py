@@ -223,6 +223,13 @@ def _walk_into(args: argparse.Namespace, params, out: Path, html: Path | None, e
         f"pressure outside the foot {m['cop_violations']} of {m['samples_on_ground']} samples; "
         f"constraint residual max {m['constraint_residual_max']:.1e}"
     )
+    if "hydraulic_power_mean_W" in m:
+        speed = m.get("mean_speed_m_per_s")
+        print(
+            f"mean speed {speed if speed is None else f'{speed:.3f}'} m/s; payload {m['payload_kg']:g} kg, "
+            f"wearer {m['wearer_mass_kg']:g} kg; hydraulic power mean {m['hydraulic_power_mean_W']:.0f} W, "
+            f"peak {m['hydraulic_power_peak_W']:.0f} W; back force |F| RMS {m['back_force_rms_N']:.1f} N"
+        )
     print("wrote " + ", ".join(written))
     if args.viz:
         from .viz import show_live

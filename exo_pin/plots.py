@@ -470,11 +470,15 @@ def walk_figure(log, path: str | Path | None = None, *, title: str | None = None
     phases on staggered tiers, never overprinted); (1) the minimum normal ground force [N]
     (signal ``min_normal_force`` when the log has it); (2) the back interaction wrench Fx, Fy
     [N] (left axis) and Tz [N m] (right axis); (3) the cuff forces |F| [N]; (4) the six joint
-    angles q1..q6 [rad]. Legends sit above their axes, outside the data. Returns the Figure,
+    angles q1..q6 [rad]; (5), when the log has the signals ``hydraulic_power`` (n,) and
+    ``joint_power`` (n, 6) (:mod:`exo_pin.walk.sizing`), the pump's power P_s Q_s and the sum of
+    the joints' tau q' [W]. Legends sit above their axes, outside the data. Returns the Figure,
     or the PNG path when ``path`` is given.
     """
-    fig = Figure(figsize=(11, 11), layout="constrained")
-    axes = fig.subplots(5, 1, sharex=True, height_ratios=[0.45, 1, 1, 1, 1])
+    power = log is not None and log.n and "hydraulic_power" in log and "joint_power" in log
+    rows = 6 if power else 5
+    fig = Figure(figsize=(11, 13 if power else 11), layout="constrained")
+    axes = fig.subplots(rows, 1, sharex=True, height_ratios=[0.45] + [1] * (rows - 1))
     fig.suptitle(title or "exo_pin walk under FARC+C2")
     strip, axes = axes[0], axes[1:]
     strip.set_yticks([])
@@ -524,8 +528,14 @@ def walk_figure(log, path: str | Path | None = None, *, title: str | None = None
     for j, name in enumerate(_JOINTS):
         ax.plot(t, q[:, 3 + j], label=name, lw=0.9)
     ax.set_ylabel("joint angle [rad]")
-    ax.set_xlabel("t [s]")
     _legend_above(ax, *ax.get_legend_handles_labels(), ncols=6)
+    if power:
+        ax = axes[4]
+        ax.plot(t, log["hydraulic_power"], color="k", lw=0.8, label="pump P_s Q_s")
+        ax.plot(t, log["joint_power"].sum(axis=1), color=_COLORS[0], lw=0.8, label="joints sum tau q'")
+        ax.set_ylabel("power [W]")
+        _legend_above(ax, *ax.get_legend_handles_labels())
+    axes[-1].set_xlabel("t [s]")
     if log.meta.get("failed"):
         _note(axes[3], f"run stopped: {log.meta['failed']}")
     return save_figure(fig, path) if path is not None else fig

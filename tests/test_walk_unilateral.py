@@ -99,3 +99,28 @@ def test_slip_counts_only_the_sliding_points_displacement():
     m = contact_metrics(geometry, log, _Wearer())
     assert m["slip_per_stance_m"]["left"] == [pytest.approx(1e-3, rel=1e-12)]
     assert m["slip_per_stance_m"]["right"] == [] and m["slip_max_m"] == pytest.approx(1e-3, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_four_step_walk_reports_its_sizing_metrics_consistently_with_its_log(walk4):
+    """The pump's power in metrics.json and the log agree, and over the walk the supply gives
+    the chambers at least what they receive (the valves' energy balance, integrated)."""
+    from exo_pin.hydraulics import HydraulicParameters, supply_flow, valve_flows
+
+    hyd = HydraulicParameters.from_toml()
+    log, m = walk4.log, walk4.metrics
+    u, P1, P2 = log["u"], log["P1"], log["P2"]
+    Qs = supply_flow(hyd, u, P1, P2)
+    Q1, Q2 = valve_flows(hyd, u, P1, P2)
+    Qr = Qs - (Q1 - Q2)  # mass balance: what the chambers do not take goes to return
+    dt = float(log["t"][1] - log["t"][0])
+    supply = hyd.supply_pressure * Qs.sum(axis=1)
+    assert m["hydraulic_power_mean_W"] == pytest.approx(supply.mean(), rel=1e-12)
+    assert m["hydraulic_power_peak_W"] == pytest.approx(supply.max(), rel=1e-12)
+    np.testing.assert_allclose(log["hydraulic_power"], supply, rtol=1e-12)
+    net = ((hyd.supply_pressure * Qs - hyd.return_pressure * Qr).sum(axis=1)).sum() * dt
+    chambers = ((P1 * Q1 - P2 * Q2).sum(axis=1)).sum() * dt
+    assert net >= chambers > 0.0, f"supply - return {net:.1f} J, into the chambers {chambers:.1f} J"
+    assert m["payload_kg"] == 0.0 and m["payload_back_share"] == 0.0
+    assert 0.25 < m["mean_speed_m_per_s"] < 0.4, "the wearer walks at 0.32 m/s"
+    assert set(m["joint_power"]) == {"l_ankle", "l_knee", "l_hip", "r_hip", "r_knee", "r_ankle"}

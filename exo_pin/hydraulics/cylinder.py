@@ -222,6 +222,28 @@ def valve_flows(params: HydraulicParameters, x_v: np.ndarray, P1: np.ndarray, P2
     )
 
 
+def supply_flow(params: HydraulicParameters, x_v: np.ndarray, P1: np.ndarray, P2: np.ndarray) -> np.ndarray:
+    """The flow drawn from the supply line by each valve [m^3/s], shape of ``x_v`` (..., 6).
+
+    Args:
+        x_v: valve opening [V], shape (..., 6) (as :func:`valve_flows`; clipped the same way).
+        P1, P2: cap- and rod-side chamber pressures [Pa], shape (..., 6).
+
+    The supply port feeds the cap chamber where ``x_v >= 0`` (its share of :func:`valve_flows`'s
+    Q1) and the rod chamber elsewhere (its share of -Q2), through the same orifice law (Eq. 27),
+    plus the null leakage of both supply lands, ``K_c ((P_s - P1) + (P_s - P2))``. Negative where
+    a chamber above P_s pushes oil back into the supply. The pump's hydraulic power is
+    ``P_s`` times the sum over the valves.
+    """
+    p = params
+    x_v = np.minimum(np.maximum(x_v, -p.voltage_limit), p.voltage_limit)
+    opening = x_v >= 0.0
+    dP1, dP2 = pressure_drops(p, opening, P1, P2)  # Eq. 27's drops
+    dP_supply = np.where(opening, dP1, dP2)  # supply -> the chamber the valve connects to it
+    Ps, K_c = p.supply_pressure, p.null_flow_pressure_coefficient
+    return np.abs(p.flow_gain * x_v) * _signed_sqrt(dP_supply) + K_c * ((Ps - P1) + (Ps - P2))
+
+
 def valve_derivatives(
     params: HydraulicParameters, x_v: np.ndarray, xdot_v: np.ndarray, u: np.ndarray
 ) -> ValveRates:

@@ -21,6 +21,7 @@ from ..phases import UNILATERAL_WALKING_SEQUENCE, WALKING_SEQUENCE, phase_by_nam
 from ..results import summary_metrics, write_json
 from .metrics import contact_geometry, contact_metrics, feasibility, feasibility_unilateral, walk_metrics
 from .parameters import WalkParameters, walk_gain_overrides
+from .sizing import hydraulic_power, sizing_metrics
 
 __all__ = ["WalkResult", "check_walk_size", "run_walk"]
 
@@ -146,11 +147,23 @@ def run_walk(
     feas = feasibility_unilateral(geometry, log, p.mu) if unilateral else feasibility(exo, log, p.mu)
     for name in ("min_normal_force", "normal_ok", "friction_ok", "cop_ok"):
         log.signals[name] = feas[name]
+    log.signals["hydraulic_power"] = hydraulic_power(hydraulics, log["u"], log["P1"], log["P2"])
+    log.signals["joint_power"] = log["tau"] * log["v"][:, 3:]
     transitions = tuple(supervisor.transitions)
     metrics = {**base, **walk_metrics(log, transitions, feas, human)}
     metrics["wall_time_s"] = wall
     metrics["desired_jumps_rad"] = [[name, round(j, 9)] for name, j in controller.high.filter.jumps]
     metrics["contact_model"] = p.contact
+    metrics.update(
+        sizing_metrics(
+            exo,
+            hydraulics,
+            log,
+            payload_kg=0.0,
+            wearer_mass_kg=p.wearer_mass,
+            start_ramp_s=p.pattern.start_ramp,
+        )
+    )
     if unilateral:
         metrics.update(contact_metrics(geometry, log, human))
         metrics["contact_events"] = [[round(t, 6), name] for t, name in plant.contact_events]
