@@ -127,7 +127,10 @@ def test_sizing_metrics_on_a_synthetic_log(exo, hyd):
     assert m["cuff_force_rms_N"]["l_cuff"] == pytest.approx(6.0 * math.sqrt(0.5), rel=1e-12)
     assert m["cuff_force_rms_N"]["r_cuff"] == 0.0
     Ps, K_c = hyd.supply_pressure, hyd.null_flow_pressure_coefficient
-    q_supply = hyd.flow_gain[0] * 0.5 * hyd.voltage_limit * math.sqrt(Ps - 3.0e6) + np.broadcast_to(K_c, 6).sum() * 9.0e6
+    q_supply = (
+        hyd.flow_gain[0] * 0.5 * hyd.voltage_limit * math.sqrt(Ps - 3.0e6)
+        + np.broadcast_to(K_c, 6).sum() * 9.0e6
+    )
     assert m["hydraulic_power_mean_W"] == pytest.approx(Ps * q_supply, rel=1e-12)
     assert m["hydraulic_power_peak_W"] == pytest.approx(Ps * q_supply, rel=1e-12)
     assert m["hydraulic_energy_J"] == pytest.approx(Ps * q_supply * 400 * 0.01, rel=1e-12)

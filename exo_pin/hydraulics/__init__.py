@@ -88,9 +88,9 @@ from .cylinder import (
     pivot_length_and_arm,
     pressure_derivatives,
     pressure_drops,
-    supply_flow,
     pressures_in_range,
     reduced_friction_matrix,
+    supply_flow,
     valve_derivatives,
     valve_flows,
 )
@@ -129,9 +129,9 @@ __all__ = [
     "pivot_length_and_arm",
     "pressure_derivatives",
     "pressure_drops",
-    "supply_flow",
     "pressures_in_range",
     "reduced_friction_matrix",
+    "supply_flow",
     "valve_derivatives",
     "valve_flows",
 ]

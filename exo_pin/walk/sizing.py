@@ -44,7 +44,9 @@ __all__ = ["GRAVITY", "hydraulic_power", "sizing_metrics"]
 GRAVITY = 9.81
 
 
-def hydraulic_power(hydraulics: HydraulicParameters, u: np.ndarray, P1: np.ndarray, P2: np.ndarray) -> np.ndarray:
+def hydraulic_power(
+    hydraulics: HydraulicParameters, u: np.ndarray, P1: np.ndarray, P2: np.ndarray
+) -> np.ndarray:
     """The pump's power per sample, ``P_s * sum_j Q_s,j`` [W], shape (n,).
 
     Args:
