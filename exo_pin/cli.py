@@ -166,9 +166,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _cmd_walk(args: argparse.Namespace) -> int:
     from .walk import WalkParameters
 
-    params = WalkParameters(contact=args.contact, mu=args.friction, wearer_mass=args.wearer_mass).with_steps(
-        args.steps
-    )
+    params = WalkParameters(
+        contact=args.contact,
+        mu=args.friction,
+        wearer_mass=args.wearer_mass,
+        payload_mass=args.payload,
+        payload_known=not args.payload_unknown,
+    ).with_steps(args.steps)
     if args.step_length is not None or args.cadence is not None:
         from dataclasses import replace
 
@@ -242,7 +246,8 @@ def _walk_into(args: argparse.Namespace, params, out: Path, html: Path | None, e
 
 
 def _walk_title(metrics: dict) -> str:
-    return f"exo_pin walk: {metrics['steps_completed']} steps, FARC+C2"
+    pack = f", {metrics['payload_kg']:g} kg pack" if metrics.get("payload_kg") else ""
+    return f"exo_pin walk: {metrics['steps_completed']} steps, FARC+C2{pack}"
 
 
 def _html_target(prog: str, html: Path | None) -> bool:
@@ -507,6 +512,20 @@ def build_parser() -> argparse.ArgumentParser:
         0.0,
         "KG",
         "the wearer's mass standing on the foot plates [kg] (default 0: none)",
+    )
+    cli_guard.number_option(
+        wlk,
+        "--payload",
+        cli_guard.payload_option,
+        0.0,
+        "KG",
+        "a pack on the back frame [kg], 0..100, its centre of mass at the back frame, (-0.12, 0.35, 0) m in "
+        "the pelvis frame (default 0: none)",
+    )
+    wlk.add_argument(
+        "--payload-unknown",
+        action="store_true",
+        help="the controller's model does not know the pack (default: it does)",
     )
     wlk.add_argument(
         "--html", metavar="FILE", default=None, help="also export the walk as a self-contained HTML page"

@@ -239,6 +239,8 @@ positive_int = _checked(int, lambda v: v >= 1, "a whole number >= 1")
 cadence_option = _checked(
     float, lambda v: math.isfinite(v) and 0.0 < v <= MAX_CADENCE, f"steps per minute in (0, {MAX_CADENCE:g}]"
 )
+#: ``walk --payload``: kilograms in [0, :data:`exo_pin.walk.MAX_PAYLOAD_KG`] (100).
+payload_option = _checked(float, lambda v: math.isfinite(v) and 0.0 <= v <= 100.0, "kilograms in [0, 100]")
 #: ``--workers`` / ``--jobs``: a whole number in 1..:data:`exo_pin.limits.MAX_WORKERS`.
 worker_count_option = _checked(
     int, lambda v: 1 <= v <= limits.MAX_WORKERS, f"a whole number in 1..{limits.MAX_WORKERS}"

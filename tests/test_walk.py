@@ -292,6 +292,10 @@ def test_cli_walk_writes_metrics_figure_and_page(tmp_path, capsys):
         (["walk", "--steps", "0"], "argument --steps: expected a whole number >= 1, got '0'"),
         (["walk", "--steps", "two"], "argument --steps: expected a whole number >= 1, got 'two'"),
         (["walk", "--cadence", "-5"], "argument --cadence: expected steps per minute in (0, 240], got '-5'"),
+        (["walk", "--payload", "-1"], "argument --payload: expected kilograms in [0, 100], got '-1'"),
+        (["walk", "--payload", "nan"], "argument --payload: expected kilograms in [0, 100], got 'nan'"),
+        (["walk", "--payload", "1e4"], "argument --payload: expected kilograms in [0, 100], got '1e4'"),
+        (["walk", "--payload", "inf"], "argument --payload: expected kilograms in [0, 100], got 'inf'"),
     ],
 )
 def test_cli_walk_bad_input_is_one_line_exit_2(argv, message, capsys):

@@ -41,6 +41,11 @@ it back in over ``blend_time``, so the desired motion stays continuous and its d
 stay small -- the bumpless transfer of DESIGN.md section 7 extended to the differentiator.
 The jumps are recorded (``metrics["desired_jumps_rad"]``).
 
+A pack (``WalkParameters.payload_mass``) is a point mass on the plant's pelvis link at
+``payload_com`` in the pelvis frame (:data:`PAYLOAD_COM`): the plant's inertia, contact and
+wearer loads use that model; the controller's nominal model has it too unless
+``payload_known`` is False (an unknown load, Set 3).
+
 A step is one heel strike, the double support and the toe off that follows: it is completed
 when the next single support begins. :func:`run_walk` returns a :class:`WalkResult`.
 """
@@ -51,20 +56,28 @@ from .metrics import contact_metrics, walk_metrics
 from .parameters import (
     CONTACT_DEFAULTS,
     CONTACT_MODELS,
+    MAX_PAYLOAD_KG,
     NORMAL_FORCE_MARGIN,
+    PAYLOAD_BODY,
+    PAYLOAD_COM,
     WalkParameters,
     walk_gain_overrides,
 )
-from .run import WalkResult, check_walk_size, run_walk
+from .run import PayloadModels, WalkResult, check_walk_size, payload_models, run_walk
 
 __all__ = [
     "CONTACT_DEFAULTS",
     "CONTACT_MODELS",
+    "MAX_PAYLOAD_KG",
     "NORMAL_FORCE_MARGIN",
+    "PAYLOAD_BODY",
+    "PAYLOAD_COM",
+    "PayloadModels",
     "WalkParameters",
     "WalkResult",
     "check_walk_size",
     "contact_metrics",
+    "payload_models",
     "run_walk",
     "walk_gain_overrides",
     "walk_metrics",

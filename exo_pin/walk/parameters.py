@@ -14,7 +14,10 @@ from ..interface import InterfaceParameters
 __all__ = [
     "CONTACT_DEFAULTS",
     "CONTACT_MODELS",
+    "MAX_PAYLOAD_KG",
     "NORMAL_FORCE_MARGIN",
+    "PAYLOAD_BODY",
+    "PAYLOAD_COM",
     "WalkParameters",
     "walk_gain_overrides",
 ]
@@ -24,6 +27,18 @@ CONTACT_MODELS = ("unilateral", "phase")
 
 #: The contact-aware allocation's margin on the predicted normal ground forces [N].
 NORMAL_FORCE_MARGIN = 30.0
+
+#: The pack's link: it is rigidly fixed to the back frame, which is part of the pelvis link.
+PAYLOAD_BODY = "pelvis"
+
+#: The pack's centre of mass in the pelvis frame (x forward, y up, z lateral) [m]: at the back
+#: frame's origin (the back strap's frame), in the sagittal plane -- a pack carried flat on the
+#: frame. 10 cm further back (-0.22) a 20 kg pack puts the centre of mass of exoskeleton and
+#: pack behind the stance heel in the walk's first pose, and the foot tips at once (docs/walk.md).
+PAYLOAD_COM = (-0.12, 0.35, 0.0)
+
+#: The largest pack the walk accepts [kg] (a pack beyond it is a typing error, not a load).
+MAX_PAYLOAD_KG = 100.0
 
 
 def walk_gain_overrides(
@@ -165,6 +180,13 @@ class WalkParameters:
             still (the exoskeleton then starts by braking).
         wearer_mass: the wearer's mass [kg] standing on the foot plates
             (:class:`~exo_pin.human.wearer.WearerLoad`); 0 for none.
+        payload_mass: a pack on the back frame [kg], 0 <= m <= :data:`MAX_PAYLOAD_KG`; 0 for
+            none. A point mass at ``payload_com`` on the pelvis link of the plant's model
+            (:meth:`exo_pin.model.ExoModel.with_added_mass`, as Set 3's ``[payload]``).
+        payload_com: the pack's centre of mass in the pelvis frame [m], 3 numbers (default
+            :data:`PAYLOAD_COM`).
+        payload_known: the controller's nominal model carries the pack too (True) or is the
+            exoskeleton alone (False: an unknown load, as in Set 3).
         contact: ``"unilateral"`` (heel and toe points that lift, tip and slide, decided by the
             plant; :mod:`exo_pin.contact`) or ``"phase"`` (the paper's phase-locked contacts,
             switched by a supervisor).
@@ -199,6 +221,9 @@ class WalkParameters:
     normal_force_margin: float | None = NORMAL_FORCE_MARGIN
     contact: str = "unilateral"
     wearer_mass: float = 0.0
+    payload_mass: float = 0.0
+    payload_com: tuple[float, float, float] = PAYLOAD_COM
+    payload_known: bool = True
     dynamic_start: bool | None = None
     human_feedforward: float | None = None
     point_margin: float | None = None
@@ -217,6 +242,22 @@ class WalkParameters:
         ):
             raise ParameterError(
                 f"WalkParameters.wearer_mass: expected a number >= 0 [kg], got {self.wearer_mass!r}"
+            )
+        m = self.payload_mass
+        if (
+            isinstance(m, bool)
+            or not isinstance(m, int | float)
+            or not (math.isfinite(m) and 0.0 <= m <= MAX_PAYLOAD_KG)
+        ):
+            raise ParameterError(
+                f"WalkParameters.payload_mass: expected a number in [0, {MAX_PAYLOAD_KG:g}] [kg], got {m!r}"
+            )
+        object.__setattr__(self, "payload_mass", float(m))
+        com = tuple(_validate.vector("WalkParameters.payload_com", self.payload_com, 3))
+        object.__setattr__(self, "payload_com", tuple(float(c) for c in com))
+        if not isinstance(self.payload_known, bool):
+            raise ParameterError(
+                f"WalkParameters.payload_known: expected True or False, got {self.payload_known!r}"
             )
         if self.contact not in CONTACT_MODELS:
             raise ParameterError(

@@ -20,10 +20,10 @@ from ..model import ExoModel
 from ..phases import UNILATERAL_WALKING_SEQUENCE, WALKING_SEQUENCE, phase_by_name
 from ..results import summary_metrics, write_json
 from .metrics import contact_geometry, contact_metrics, feasibility, feasibility_unilateral, walk_metrics
-from .parameters import WalkParameters, walk_gain_overrides
+from .parameters import PAYLOAD_BODY, WalkParameters, walk_gain_overrides
 from .sizing import hydraulic_power, sizing_metrics
 
-__all__ = ["WalkResult", "check_walk_size", "run_walk"]
+__all__ = ["PayloadModels", "WalkResult", "check_walk_size", "payload_models", "run_walk"]
 
 
 @dataclass(frozen=True)
@@ -92,9 +92,13 @@ def run_walk(
     interface = p.interface
     first = phase_by_name(human.phase_name_at(0.0))
     unilateral = p.contact == "unilateral"
-    contact = UnilateralContact(exo, p.mu) if unilateral else None
-    loads = WearerLoad(human, p.wearer_mass, exo) if p.wearer_mass > 0.0 else None
-    plant = Plant(exo, hydraulics, first, human=human, interface=interface, contact=contact, foot_loads=loads)
+    models = payload_models(p, exo)
+    plant_exo, controller_exo = models.plant, models.controller
+    contact = UnilateralContact(plant_exo, p.mu) if unilateral else None
+    loads = WearerLoad(human, p.wearer_mass, plant_exo) if p.wearer_mass > 0.0 else None
+    plant = Plant(
+        plant_exo, hydraulics, first, human=human, interface=interface, contact=contact, foot_loads=loads
+    )
     h0, h1 = human.at(0.0), human.at(p.dt)
     a0 = (np.array(h1.v) - np.array(h0.v)) / p.dt if p.dynamic_start else None
     x0 = static_initial_state(plant, np.array(h0.q), np.array(h0.v), a0)
@@ -131,7 +135,9 @@ def run_walk(
     error = None
     wall0 = time.perf_counter()
     try:
-        result = simulate(plant, controller, x0, options, supervisor=supervisor)
+        result = simulate(
+            plant, controller, x0, options, supervisor=supervisor, controller_exo=controller_exo
+        )
         log, base = result.log, dict(result.metrics)
     except SimulationError as err:
         error = one_line(err)
@@ -159,7 +165,7 @@ def run_walk(
             exo,
             hydraulics,
             log,
-            payload_kg=0.0,
+            payload_kg=p.payload_mass,
             wearer_mass_kg=p.wearer_mass,
             start_ramp_s=p.pattern.start_ramp,
         )
@@ -183,6 +189,8 @@ def run_walk(
         "mu": p.mu,
         "blend_time_s": p.blend_time,
         "normal_force_margin_N": p.normal_force_margin,
+        "payload_com_m": list(p.payload_com),
+        "payload_known": p.payload_known,
     }
     metrics["human"] = {
         "pelvis_drop_m": human.pelvis_drop,
@@ -198,6 +206,33 @@ def run_walk(
         log.save_npz(out / "log.npz")
         write_json(out / "metrics.json", metrics)
     return WalkResult(p, human, log, metrics, transitions, wall, error, out)
+
+
+@dataclass(frozen=True)
+class PayloadModels:
+    """The walk's rigid-body models with its pack (:func:`payload_models`).
+
+    Attributes:
+        plant: the plant's model: the exoskeleton with the pack on its pelvis link.
+        controller: the controller's nominal model: ``plant`` when the pack is known, the
+            exoskeleton alone otherwise.
+    """
+
+    plant: ExoModel
+    controller: ExoModel
+
+
+def payload_models(parameters: WalkParameters, exo: ExoModel) -> PayloadModels:
+    """The plant's and the controller's models of a walk: ``exo`` with
+    ``parameters.payload_mass`` [kg] at ``payload_com`` [m] in the pelvis frame
+    (:meth:`~exo_pin.model.ExoModel.with_added_mass` on :data:`PAYLOAD_BODY`, the mechanism of
+    Set 3's ``[payload]``), and for the controller the same or, with ``payload_known`` False,
+    ``exo`` itself. No pack: both are ``exo``."""
+    p = parameters
+    if p.payload_mass <= 0.0:
+        return PayloadModels(exo, exo)
+    plant_exo = exo.with_added_mass(PAYLOAD_BODY, p.payload_mass, p.payload_com)
+    return PayloadModels(plant_exo, plant_exo if p.payload_known else exo)
 
 
 def check_walk_size(parameters: WalkParameters) -> None:
