@@ -86,7 +86,7 @@ def test_walk_parameters_refuse_a_bad_pack():
             WalkParameters(payload_mass=bad)
     with pytest.raises(ParameterError, match="payload_known"):
         WalkParameters(payload_known=1)
-    with pytest.raises(ExoPinError, match="WalkParameters.payload_com: expected shape"):
+    with pytest.raises(ExoPinError, match=r"WalkParameters\.payload_com: expected shape"):
         WalkParameters(payload_com=(0.0, 0.1))
 
 
