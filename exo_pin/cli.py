@@ -172,6 +172,7 @@ def _cmd_walk(args: argparse.Namespace) -> int:
         wearer_mass=args.wearer_mass,
         payload_mass=args.payload,
         payload_known=not args.payload_unknown,
+        log_rate=args.log_rate,
     ).with_steps(args.steps)
     if args.step_length is not None or args.cadence is not None:
         from dataclasses import replace
@@ -505,28 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
         "MU",
         "Coulomb friction coefficient of the ground (default 0.8)",
     )
-    cli_guard.number_option(
-        wlk,
-        "--wearer-mass",
-        cli_guard.nonnegative_float,
-        0.0,
-        "KG",
-        "the wearer's mass standing on the foot plates [kg] (default 0: none)",
-    )
-    cli_guard.number_option(
-        wlk,
-        "--payload",
-        cli_guard.payload_option,
-        0.0,
-        "KG",
-        "a pack on the back frame [kg], 0..100, its centre of mass at the back frame, (-0.12, 0.35, 0) m in "
-        "the pelvis frame (default 0: none)",
-    )
-    wlk.add_argument(
-        "--payload-unknown",
-        action="store_true",
-        help="the controller's model does not know the pack (default: it does)",
-    )
+    cli_guard.add_walk_load_options(wlk)
     wlk.add_argument(
         "--html", metavar="FILE", default=None, help="also export the walk as a self-contained HTML page"
     )

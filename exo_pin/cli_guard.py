@@ -35,6 +35,7 @@ __all__ = [
     "MAX_CADENCE",
     "add_sweep_limit_options",
     "add_urdf_option",
+    "add_walk_load_options",
     "cadence_option",
     "check_input_file",
     "check_output_file",
@@ -43,6 +44,7 @@ __all__ = [
     "exit_code",
     "interrupt_message",
     "nonnegative_float",
+    "payload_option",
     "positive_float",
     "positive_int",
     "run_plan_summary",
@@ -305,3 +307,39 @@ def sweep_with_urdf(spec, args: argparse.Namespace):
     if "model.urdf" in spec.parameters or "model.urdf" in spec.fixed:
         raise SweepError(spec.path, "model.urdf", "set in the spec already; drop --urdf or the key")
     return replace(spec, fixed={**spec.fixed, "model.urdf": str(urdf)})
+
+
+def add_walk_load_options(parser: argparse.ArgumentParser) -> None:
+    """``exo-pin walk``'s load and log options: ``--wearer-mass``, ``--payload``,
+    ``--payload-unknown``, ``--log-rate``."""
+    number_option(
+        parser,
+        "--wearer-mass",
+        nonnegative_float,
+        0.0,
+        "KG",
+        "the wearer's mass standing on the foot plates [kg] (default 0: none)",
+    )
+    number_option(
+        parser,
+        "--payload",
+        payload_option,
+        0.0,
+        "KG",
+        "a pack on the back frame [kg], 0..100, its centre of mass at the back frame, (-0.12, 0.35, 0) m in "
+        "the pelvis frame (default 0: none)",
+    )
+    parser.add_argument(
+        "--payload-unknown",
+        action="store_true",
+        help="the controller's model does not know the pack (default: it does)",
+    )
+    number_option(
+        parser,
+        "--log-rate",
+        positive_float,
+        1000.0,
+        "HZ",
+        "samples per second kept in the log, 10000 Hz divided by a whole number (default 1000; 10000: "
+        "every control sample); the metrics are computed from the kept samples",
+    )

@@ -197,7 +197,8 @@ def test_supervisor_follows_a_sequence_with_two_double_support_variants():
 @pytest.fixture(scope="module")
 def one_step(tmp_path_factory):
     out = tmp_path_factory.mktemp("walk1")
-    return run_walk(WalkParameters(contact="phase").with_steps(1), out_dir=out, progress=False), out
+    params = WalkParameters(contact="phase", log_rate=1e4).with_steps(1)  # every control sample
+    return run_walk(params, out_dir=out, progress=False), out
 
 
 @pytest.mark.slow
@@ -239,7 +240,8 @@ def test_one_step_walk_keeps_the_feet_pushing(one_step):
 def test_one_step_walk_without_contact_aware_allocation_pulls_on_the_ground():
     """The ablation that shows the test above can fail: with the plain allocation (the ratio
     rule in DSP, ``normal_force_margin=None``) the trailing toe is pulled at heel off."""
-    result = run_walk(WalkParameters(contact="phase", normal_force_margin=None).with_steps(1), progress=False)
+    params = WalkParameters(contact="phase", normal_force_margin=None, log_rate=1e4).with_steps(1)
+    result = run_walk(params, progress=False)
     m = result.metrics
     assert result.error is None and m["steps_completed"] == 1, result.error
     assert m["feasibility_violations"] > 10 and m["min_normal_force_N"] < -50.0, (

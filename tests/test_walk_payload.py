@@ -100,3 +100,15 @@ def test_a_walk_with_a_pack_starts_with_the_ground_carrying_it(exo):
     ground = log["F_L"][0, 1] + log["F_R"][0, 1]
     assert np.abs(log["F_hm"][0]).max() < 1e-9
     assert ground == pytest.approx(9.81 * 42.0, rel=1e-9), ground
+    # the default log keeps 1 kHz of the 10 kHz control samples
+    assert m["parameters"]["log_rate_Hz"] == 1000.0
+    np.testing.assert_allclose(np.diff(log["t"]), 1e-3, rtol=1e-9)
+
+
+def test_the_log_rate_is_the_simulators_decimation():
+    assert WalkParameters().log_every == 10
+    assert WalkParameters(log_rate=1e4).log_every == 1
+    assert WalkParameters(log_rate=500.0).log_every == 20
+    for bad in (3000.0, 2e4, 0.0, -1.0, math.nan, "1000"):
+        with pytest.raises(ParameterError, match=r"WalkParameters\.log_rate: expected"):
+            WalkParameters(log_rate=bad)

@@ -24,7 +24,8 @@ OPEN = 0
 @pytest.fixture(scope="module")
 def walk4(tmp_path_factory):
     out = tmp_path_factory.mktemp("uni4")
-    return run_walk(WalkParameters(contact="unilateral").with_steps(4), out_dir=out, progress=False)
+    params = WalkParameters(contact="unilateral", log_rate=1e4).with_steps(4)  # every control sample
+    return run_walk(params, out_dir=out, progress=False)
 
 
 @pytest.mark.slow

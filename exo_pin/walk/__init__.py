@@ -56,6 +56,7 @@ from .metrics import contact_metrics, walk_metrics
 from .parameters import (
     CONTACT_DEFAULTS,
     CONTACT_MODELS,
+    LOG_RATE,
     MAX_PAYLOAD_KG,
     NORMAL_FORCE_MARGIN,
     PAYLOAD_BODY,
@@ -68,6 +69,7 @@ from .run import PayloadModels, WalkResult, check_walk_size, payload_models, run
 __all__ = [
     "CONTACT_DEFAULTS",
     "CONTACT_MODELS",
+    "LOG_RATE",
     "MAX_PAYLOAD_KG",
     "NORMAL_FORCE_MARGIN",
     "PAYLOAD_BODY",

@@ -14,6 +14,7 @@ from ..interface import InterfaceParameters
 __all__ = [
     "CONTACT_DEFAULTS",
     "CONTACT_MODELS",
+    "LOG_RATE",
     "MAX_PAYLOAD_KG",
     "NORMAL_FORCE_MARGIN",
     "PAYLOAD_BODY",
@@ -36,6 +37,9 @@ PAYLOAD_BODY = "pelvis"
 #: frame. 10 cm further back (-0.22) a 20 kg pack puts the centre of mass of exoskeleton and
 #: pack behind the stance heel in the walk's first pose, and the foot tips at once (docs/walk.md).
 PAYLOAD_COM = (-0.12, 0.35, 0.0)
+
+#: The walk log's default rate [Hz] (:attr:`WalkParameters.log_rate`): the control rate is 10 kHz.
+LOG_RATE = 1000.0
 
 #: The largest pack the walk accepts [kg] (a pack beyond it is a typing error, not a load).
 MAX_PAYLOAD_KG = 100.0
@@ -187,6 +191,10 @@ class WalkParameters:
             :data:`PAYLOAD_COM`).
         payload_known: the controller's nominal model carries the pack too (True) or is the
             exoskeleton alone (False: an unknown load, as in Set 3).
+        log_rate: samples per second kept in the log [Hz] (default :data:`LOG_RATE`, 1 kHz):
+            the simulator's decimation (``SimulationOptions.log_every`` = 1 / (dt log_rate),
+            a whole number >= 1, :attr:`log_every`); the walk's metrics are computed from the
+            kept samples (docs/walk.md says what that changes). ``1 / dt`` keeps every sample.
         contact: ``"unilateral"`` (heel and toe points that lift, tip and slide, decided by the
             plant; :mod:`exo_pin.contact`) or ``"phase"`` (the paper's phase-locked contacts,
             switched by a supervisor).
@@ -224,6 +232,7 @@ class WalkParameters:
     payload_mass: float = 0.0
     payload_com: tuple[float, float, float] = PAYLOAD_COM
     payload_known: bool = True
+    log_rate: float = LOG_RATE
     dynamic_start: bool | None = None
     human_feedforward: float | None = None
     point_margin: float | None = None
@@ -259,6 +268,21 @@ class WalkParameters:
             raise ParameterError(
                 f"WalkParameters.payload_known: expected True or False, got {self.payload_known!r}"
             )
+        rate = self.log_rate
+        if (
+            isinstance(rate, bool)
+            or not isinstance(rate, int | float)
+            or not (math.isfinite(rate) and rate > 0)
+        ):
+            raise ParameterError(f"WalkParameters.log_rate: expected a positive rate [Hz], got {rate!r}")
+        if isinstance(self.dt, int | float) and math.isfinite(self.dt) and self.dt > 0:
+            ratio = 1.0 / (self.dt * rate)
+            if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+                raise ParameterError(
+                    f"WalkParameters.log_rate: expected {1.0 / self.dt:g} Hz (the control rate) divided by a "
+                    f"whole number, e.g. 1000, got {rate!r}"
+                )
+        object.__setattr__(self, "log_rate", float(rate))
         if self.contact not in CONTACT_MODELS:
             raise ParameterError(
                 f"WalkParameters.contact: expected one of {list(CONTACT_MODELS)}, got {self.contact!r}"
@@ -307,6 +331,11 @@ class WalkParameters:
             raise ParameterError(
                 f"WalkParameters.controller: expected one of {list(farc)}, got {self.controller!r}"
             )
+
+    @property
+    def log_every(self) -> int:
+        """The simulator's decimation for :attr:`log_rate`: one sample kept in this many control periods."""
+        return max(1, round(1.0 / (self.dt * self.log_rate)))
 
     @property
     def steps(self) -> int:

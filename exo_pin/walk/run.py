@@ -130,6 +130,7 @@ def run_walk(
         max_constraint_residual=p.max_constraint_residual,
         progress=progress,
         tell_initial_velocity=bool(p.dynamic_start),
+        log_every=p.log_every,
     )
     out = Path(out_dir) if out_dir is not None else None
     error = None
@@ -191,6 +192,7 @@ def run_walk(
         "normal_force_margin_N": p.normal_force_margin,
         "payload_com_m": list(p.payload_com),
         "payload_known": p.payload_known,
+        "log_rate_Hz": p.log_rate,
     }
     metrics["human"] = {
         "pelvis_drop_m": human.pelvis_drop,
