@@ -166,9 +166,14 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _cmd_walk(args: argparse.Namespace) -> int:
     from .walk import WalkParameters
 
-    params = WalkParameters(contact=args.contact, mu=args.friction, wearer_mass=args.wearer_mass).with_steps(
-        args.steps
-    )
+    params = WalkParameters(
+        contact=args.contact,
+        mu=args.friction,
+        wearer_mass=args.wearer_mass,
+        payload_mass=args.payload,
+        payload_known=not args.payload_unknown,
+        log_rate=args.log_rate,
+    ).with_steps(args.steps)
     if args.step_length is not None or args.cadence is not None:
         from dataclasses import replace
 
@@ -223,6 +228,13 @@ def _walk_into(args: argparse.Namespace, params, out: Path, html: Path | None, e
         f"pressure outside the foot {m['cop_violations']} of {m['samples_on_ground']} samples; "
         f"constraint residual max {m['constraint_residual_max']:.1e}"
     )
+    if "hydraulic_power_mean_W" in m:
+        speed = m.get("mean_speed_m_per_s")
+        print(
+            f"mean speed {speed if speed is None else f'{speed:.3f}'} m/s; payload {m['payload_kg']:g} kg, "
+            f"wearer {m['wearer_mass_kg']:g} kg; hydraulic power mean {m['hydraulic_power_mean_W']:.0f} W, "
+            f"peak {m['hydraulic_power_peak_W']:.0f} W; back force |F| RMS {m['back_force_rms_N']:.1f} N"
+        )
     print("wrote " + ", ".join(written))
     if args.viz:
         from .viz import show_live
@@ -235,7 +247,8 @@ def _walk_into(args: argparse.Namespace, params, out: Path, html: Path | None, e
 
 
 def _walk_title(metrics: dict) -> str:
-    return f"exo_pin walk: {metrics['steps_completed']} steps, FARC+C2"
+    pack = f", {metrics['payload_kg']:g} kg pack" if metrics.get("payload_kg") else ""
+    return f"exo_pin walk: {metrics['steps_completed']} steps, FARC+C2{pack}"
 
 
 def _html_target(prog: str, html: Path | None) -> bool:
@@ -493,14 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
         "MU",
         "Coulomb friction coefficient of the ground (default 0.8)",
     )
-    cli_guard.number_option(
-        wlk,
-        "--wearer-mass",
-        cli_guard.nonnegative_float,
-        0.0,
-        "KG",
-        "the wearer's mass standing on the foot plates [kg] (default 0: none)",
-    )
+    cli_guard.add_walk_load_options(wlk)
     wlk.add_argument(
         "--html", metavar="FILE", default=None, help="also export the walk as a self-contained HTML page"
     )

@@ -90,6 +90,7 @@ from .cylinder import (
     pressure_drops,
     pressures_in_range,
     reduced_friction_matrix,
+    supply_flow,
     valve_derivatives,
     valve_flows,
 )
@@ -130,6 +131,7 @@ __all__ = [
     "pressure_drops",
     "pressures_in_range",
     "reduced_friction_matrix",
+    "supply_flow",
     "valve_derivatives",
     "valve_flows",
 ]
