@@ -14,9 +14,11 @@ import math
 import numpy as np
 import pytest
 
+from exo_pin.human import WalkingPattern
 from exo_pin.hydraulics import HydraulicParameters, supply_flow, valve_flows
 from exo_pin.model import ExoModel
 from exo_pin.results import SimulationLog
+from exo_pin.walk import WalkParameters
 from exo_pin.walk.sizing import GRAVITY, hydraulic_power, sizing_metrics
 
 
@@ -117,7 +119,8 @@ def _synthetic_log(exo, hyd, n=400, dt=0.01):
 
 def test_sizing_metrics_on_a_synthetic_log(exo, hyd):
     log = _synthetic_log(exo, hyd)
-    m = sizing_metrics(exo, hyd, log, payload_kg=10.0, wearer_mass_kg=75.0, start_ramp_s=1.0)
+    walk = WalkParameters(payload_mass=10.0, wearer_mass=75.0, pattern=WalkingPattern(start_ramp=1.0))
+    m = sizing_metrics(exo, hyd, log, walk)
     assert m["payload_kg"] == 10.0 and m["wearer_mass_kg"] == 75.0
     assert m["mean_speed_window_s"] == pytest.approx([1.0, 3.99], abs=1e-12)
     assert m["mean_speed_m_per_s"] == pytest.approx(0.7, rel=1e-12)

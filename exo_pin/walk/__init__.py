@@ -52,35 +52,9 @@ when the next single support begins. :func:`run_walk` returns a :class:`WalkResu
 
 from __future__ import annotations
 
-from .metrics import contact_metrics, walk_metrics
-from .parameters import (
-    CONTACT_DEFAULTS,
-    CONTACT_MODELS,
-    LOG_RATE,
-    MAX_PAYLOAD_KG,
-    NORMAL_FORCE_MARGIN,
-    PAYLOAD_BODY,
-    PAYLOAD_COM,
-    WalkParameters,
-    walk_gain_overrides,
-)
-from .run import PayloadModels, WalkResult, check_walk_size, payload_models, run_walk
+from . import metrics, parameters, run
+from .metrics import *  # noqa: F403
+from .parameters import *  # noqa: F403
+from .run import *  # noqa: F403
 
-__all__ = [
-    "CONTACT_DEFAULTS",
-    "CONTACT_MODELS",
-    "LOG_RATE",
-    "MAX_PAYLOAD_KG",
-    "NORMAL_FORCE_MARGIN",
-    "PAYLOAD_BODY",
-    "PAYLOAD_COM",
-    "PayloadModels",
-    "WalkParameters",
-    "WalkResult",
-    "check_walk_size",
-    "contact_metrics",
-    "payload_models",
-    "run_walk",
-    "walk_gain_overrides",
-    "walk_metrics",
-]
+__all__ = [*metrics.__all__, *parameters.__all__, *run.__all__]

@@ -161,16 +161,7 @@ def run_walk(
     metrics["wall_time_s"] = wall
     metrics["desired_jumps_rad"] = [[name, round(j, 9)] for name, j in controller.high.filter.jumps]
     metrics["contact_model"] = p.contact
-    metrics.update(
-        sizing_metrics(
-            exo,
-            hydraulics,
-            log,
-            payload_kg=p.payload_mass,
-            wearer_mass_kg=p.wearer_mass,
-            start_ramp_s=p.pattern.start_ramp,
-        )
-    )
+    metrics.update(sizing_metrics(exo, hydraulics, log, p))
     if unilateral:
         metrics.update(contact_metrics(geometry, log, human))
         metrics["contact_events"] = [[round(t, 6), name] for t, name in plant.contact_events]

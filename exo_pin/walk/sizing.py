@@ -37,6 +37,7 @@ import pinocchio as pin
 
 from ..hydraulics import JOINT_NAMES, HydraulicParameters, supply_flow
 from ..model import ExoModel
+from .parameters import WalkParameters
 
 __all__ = ["GRAVITY", "hydraulic_power", "sizing_metrics"]
 
@@ -64,13 +65,7 @@ def _pelvis_x(exo: ExoModel, q: np.ndarray) -> float:
 
 
 def sizing_metrics(
-    exo: ExoModel,
-    hydraulics: HydraulicParameters,
-    log,
-    *,
-    payload_kg: float = 0.0,
-    wearer_mass_kg: float = 0.0,
-    start_ramp_s: float = 0.0,
+    exo: ExoModel, hydraulics: HydraulicParameters, log, walk: WalkParameters | None = None
 ) -> dict:
     """The sizing metrics of the module docstring, JSON-ready, from a walk's log.
 
@@ -79,10 +74,13 @@ def sizing_metrics(
         hydraulics: the plant's hydraulics (supply pressure, valve law).
         log: a :class:`~exo_pin.sim.SimulationLog` with ``t``, ``q``, ``v``, ``tau``,
             ``F_hm``, ``u``, ``P1``, ``P2``.
-        payload_kg, wearer_mass_kg: the masses carried [kg] (reported; the pack's weight
-            scales ``payload_back_share``).
-        start_ramp_s: the wearer's start ramp [s] (the speed window starts there).
+        walk: the walk's :class:`~exo_pin.walk.parameters.WalkParameters` (default: none):
+            its ``payload_mass`` and ``wearer_mass`` [kg] are reported (the pack's weight scales
+            ``payload_back_share``), the speed window starts after ``pattern.start_ramp`` [s].
     """
+    walk = WalkParameters() if walk is None else walk
+    payload_kg, wearer_mass_kg = walk.payload_mass, walk.wearer_mass
+    start_ramp_s = walk.pattern.start_ramp
     out: dict = {"payload_kg": float(payload_kg), "wearer_mass_kg": float(wearer_mass_kg)}
     if log.n < 2:
         return out
