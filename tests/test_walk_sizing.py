@@ -14,7 +14,6 @@ import math
 import numpy as np
 import pytest
 
-from exo_pin.human import WalkingPattern
 from exo_pin.hydraulics import HydraulicParameters, supply_flow, valve_flows
 from exo_pin.model import ExoModel
 from exo_pin.results import SimulationLog
@@ -119,7 +118,7 @@ def _synthetic_log(exo, hyd, n=400, dt=0.01):
 
 def test_sizing_metrics_on_a_synthetic_log(exo, hyd):
     log = _synthetic_log(exo, hyd)
-    walk = WalkParameters(payload_mass=10.0, wearer_mass=75.0, pattern=WalkingPattern(start_ramp=1.0))
+    walk = WalkParameters(payload_mass=10.0, wearer_mass=75.0, start_ramp=1.0)
     m = sizing_metrics(exo, hyd, log, walk)
     assert m["payload_kg"] == 10.0 and m["wearer_mass_kg"] == 75.0
     assert m["mean_speed_window_s"] == pytest.approx([1.0, 3.99], abs=1e-12)
