@@ -14,48 +14,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
 
 import exo_pin
 from exo_pin import hydraulics as hy
 from exo_pin import phases, sim
+from exo_pin.linearisation import linearise, resting_state
 
 JOINTS = ("l_ankle", "l_knee", "l_hip", "r_hip", "r_knee", "r_ankle")
-STATE = np.r_[3:9, 12:18, 18:30]  # q1..q6, their rates, P1, P2 (left support: all independent)
-
-
-def equilibrium(plant, q):
-    x0 = sim.static_initial_state(plant, q)
-    L = plant.layout
-
-    def residual(z):
-        x = x0.copy()
-        x[L.P1], x[L.P2] = z[:6], z[6:12]
-        dx = plant.derivative(0.0, x, z[12:])
-        return np.concatenate([dx[L.v][3:] * 1e3, dx[L.P1] * 1e-6, dx[L.P2] * 1e-6])
-
-    z0 = np.concatenate([x0[L.P1], x0[L.P2], np.zeros(6)])
-    scale = np.concatenate([np.full(12, 1e6), np.full(6, 0.1)])
-    z = least_squares(residual, z0, x_scale=scale, xtol=1e-15, ftol=1e-15, gtol=1e-15).x
-    x = x0.copy()
-    x[L.P1], x[L.P2] = z[:6], z[6:12]
-    return x, z[12:]
-
-
-def jacobians(plant, x, u):
-    steps = np.concatenate([np.full(12, 1e-7), np.full(12, 10.0)])
-    A = np.empty((24, 24))
-    for k, (i, h) in enumerate(zip(STATE, steps, strict=True)):
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h
-        xm[i] -= h
-        A[:, k] = (plant.derivative(0.0, xp, u)[STATE] - plant.derivative(0.0, xm, u)[STATE]) / (2 * h)
-    B = np.empty((24, 6))
-    for j in range(6):
-        du = np.zeros(6)
-        du[j] = 1e-4
-        B[:, j] = (plant.derivative(0.0, x, u + du)[STATE] - plant.derivative(0.0, x, u - du)[STATE]) / 2e-4
-    return A, B
 
 
 def closed_loop(A, B, sign, kp, kd, wc=2 * math.pi * 50.0):
@@ -77,8 +42,9 @@ def main() -> None:
     hyd = hy.HydraulicParameters.from_toml()
     plant = sim.Plant(exo, hyd, phases.LSP, backend="reference")
     q = exo.configuration(exo_pin.joints_from_paper([-2.0, 0.5, -0.3, 0.3, -0.5, 2.0]))
-    x, u = equilibrium(plant, q)
-    A, B = jacobians(plant, x, u)
+    rest = resting_state(plant, q)
+    lin = linearise(plant, rest.state, rest.command)
+    A, B = lin.A, lin.B
     sign = np.sign(hy.moment_arm(hyd, q[3:]))
     kp = np.full(6, 40.0)
     print("K_d [V s/rad]           least damped modes: frequency [Hz], damping ratio, joint")
@@ -107,8 +73,9 @@ def filter_role() -> None:
     hyd = hy.HydraulicParameters.from_toml()
     plant = sim.Plant(exo, hyd, phases.LSP, backend="reference")
     q = exo.configuration(exo_pin.joints_from_paper([-2.0, 0.5, -0.3, 0.3, -0.5, 2.0]))
-    x, u = equilibrium(plant, q)
-    A, B = jacobians(plant, x, u)
+    rest = resting_state(plant, q)
+    lin = linearise(plant, rest.state, rest.command)
+    A, B = lin.A, lin.B
     sign = np.sign(hy.moment_arm(hyd, q[3:]))
     kd = np.array([30.0, 30.0, 20.0, 20.0, 15.0, 15.0])
     for f_c in (50.0, 500.0, 5000.0):

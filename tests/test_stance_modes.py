@@ -13,47 +13,12 @@ from scipy.optimize import least_squares
 
 from exo_pin import hydraulics as hy
 from exo_pin import phases, sim
-
-STATE = np.r_[3:9, 12:18, 18:30]  # the LSP plant's independent states: q1..q6, their rates, P1, P2
+from exo_pin.linearisation import independent_states, linearise, resting_state
 
 
 @pytest.fixture(scope="module")
 def hyd():
     return hy.HydraulicParameters.from_toml()
-
-
-def _equilibrium(plant, q):
-    """(state, valve command) at rest at q: the chamber pressures and valve openings [V] for
-    which the joints' accelerations and the pressure rates vanish (least squares on the
-    reference plant's derivative; the null leakage needs a small opening to be balanced)."""
-    x0 = sim.static_initial_state(plant, q)
-    L = plant.layout
-
-    def residual(z):
-        x = x0.copy()
-        x[L.P1], x[L.P2] = z[:6], z[6:12]
-        dx = plant.derivative(0.0, x, z[12:])
-        return np.concatenate([dx[L.v][3:] * 1e3, dx[L.P1] * 1e-6, dx[L.P2] * 1e-6])
-
-    z0 = np.concatenate([x0[L.P1], x0[L.P2], np.zeros(6)])
-    scale = np.concatenate([np.full(12, 1e6), np.full(6, 0.1)])
-    sol = least_squares(residual, z0, x_scale=scale, xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    assert np.abs(sol.fun).max() < 1e-6, f"no equilibrium found: residual {np.abs(sol.fun).max():.2e}"
-    x = x0.copy()
-    x[L.P1], x[L.P2] = sol.x[:6], sol.x[6:12]
-    return x, sol.x[12:]
-
-
-def _linearisation(plant, x, u):
-    """A = d(state')/d(state) over STATE (central differences: 1e-7 rad, rad/s; 10 Pa)."""
-    steps = np.concatenate([np.full(12, 1e-7), np.full(12, 10.0)])
-    A = np.empty((STATE.size, STATE.size))
-    for k, (i, h) in enumerate(zip(STATE, steps, strict=True)):
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h
-        xm[i] -= h
-        A[:, k] = (plant.derivative(0.0, xp, u)[STATE] - plant.derivative(0.0, xm, u)[STATE]) / (2 * h)
-    return A
 
 
 def _stance_modes(A, count=2):
@@ -74,7 +39,7 @@ def _measured(plant, x, u, shape, f_hz, duration):
     fitted (least squares) to the joint that moves most, started from its FFT peak."""
     d = shape.real / np.abs(shape.real[:6]).max() * 1e-4
     x0 = x.copy()
-    x0[STATE] += d
+    x0[independent_states(plant)] += d
     opts = sim.SimulationOptions(duration=duration, log_every=1, progress=False)
     log = sim.simulate(plant, ConstantCommand(u), x0, opts).log
     j = int(np.argmax(np.abs(d[:6])))
@@ -101,8 +66,10 @@ def test_stance_mode_damping_matches_the_free_response(exo, hyd, with_K_c):
     datasheet's K_c raises both above 0.15."""
     p = hyd if with_K_c else hyd.with_changes(null_flow_pressure_coefficient=0.0)
     plant = sim.Plant(exo, p, phases.LSP)
-    x, u = _equilibrium(sim.Plant(exo, p, phases.LSP, backend="reference"), exo.configuration(STANCE))
-    modes = _stance_modes(_linearisation(plant, x, u))
+    rest = resting_state(sim.Plant(exo, p, phases.LSP, backend="reference"), exo.configuration(STANCE))
+    assert rest.residual < 1e-6, f"no equilibrium found: residual {rest.residual:.2e}"
+    x, u = rest.state, rest.command
+    modes = _stance_modes(linearise(plant, x, u).A)
     for f_lin, zeta_lin, shape in modes:
         f_meas, zeta_meas = _measured(
             plant, x, u, shape, f_lin, duration=min(1.0, 8.0 / (zeta_lin * 2 * math.pi * f_lin))
@@ -116,3 +83,14 @@ def test_stance_mode_damping_matches_the_free_response(exo, hyd, with_K_c):
         assert min(zetas) > 0.15, f"stance modes with the datasheet K_c still lightly damped: {zetas}"
     else:
         assert max(zetas) < 0.1, f"the ideal valve's stance modes: {zetas}"
+
+
+def test_the_linearisation_is_for_left_support_only(exo, hyd):
+    """independent_states names the LSP plant's joints and pressures; another phase, whose
+    locked coordinates are not the base's, is refused with the phase named."""
+    from exo_pin.exceptions import ParameterError
+
+    plant = sim.Plant(exo, hyd, phases.LSP)
+    assert list(independent_states(plant)) == [*range(3, 9), *range(12, 18), *range(18, 30)]
+    with pytest.raises(ParameterError, match="DSP"):
+        independent_states(sim.Plant(exo, hyd, phases.DSP))
