@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from processes import alive, descendants
 
 from exo_pin import sim
 from exo_pin.resources import default_urdf_path, scenarios_dir
@@ -90,33 +91,6 @@ def _wait_for(predicate, timeout: float, cmd: Command | None = None, what: str =
             raise AssertionError(f"the command ended (rc {cmd.poll()}) before {what}:\n{cmd.stderr}")
         time.sleep(0.05)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-
-def _children(pid: int) -> list[int]:
-    """Every descendant process of ``pid`` (from /proc)."""
-    parent_of = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            parent_of[int(entry.name)] = int(fields[1])
-    out, frontier = [], [pid]
-    while frontier:
-        p = frontier.pop()
-        kids = [c for c, pp in parent_of.items() if pp == p]
-        out += kids
-        frontier += kids
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -413,13 +387,13 @@ def test_sigterm_reproduce_stops_its_pool_and_says_what_was_done(tmp_path):
     cmd = Command(tmp_path, "reproduce", "--quick", "--jobs", "2", "--out", str(out), "--no-progress")
     try:
         _wait_for(lambda: ": done, " in cmd.stderr, 240, cmd, "a first run to be reported")
-        children = _children(cmd.pid)
+        children = descendants(cmd.pid)
         cmd.proc.send_signal(signal.SIGTERM)
         code = cmd.wait(60)
     finally:
         cmd.stop()
     assert code == 143, cmd.stderr
-    _wait_for(lambda: not any(_alive(c) for c in children), 30, None, "no orphans")
+    _wait_for(lambda: not any(alive(c) for c in children), 30, None, "no orphans")
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["status"] == "interrupted" and 1 <= len(doc["runs_done"]) < 16
     for run in doc["runs_done"].values():
@@ -429,7 +403,7 @@ def test_sigterm_reproduce_stops_its_pool_and_says_what_was_done(tmp_path):
 # ----------------------------------------------------------------------------- sweeps
 def _spawned_workers(pid: int) -> list[int]:
     out = []
-    for child in _children(pid):
+    for child in descendants(pid):
         try:
             if b"spawn_main" in Path(f"/proc/{child}/cmdline").read_bytes():
                 out.append(child)
@@ -498,14 +472,14 @@ def test_a_killed_sweep_leaves_no_orphans_and_an_honest_sweep_json(tmp_path):
         cmd = Command(tmp_path, "sweep", str(spec), "--out", str(out), "--workers", "2", "--no-progress")
         try:
             _wait_for(lambda out=out: len(_rows(out / "results.csv")) >= 2, 180, cmd, "two rows")
-            children = _children(cmd.pid)
+            children = descendants(cmd.pid)
             assert len(_spawned_workers(cmd.pid)) == 2
             os.kill(cmd.pid, sig)
             got = cmd.wait(60)
         finally:
             cmd.stop()
         assert got == code, cmd.stderr
-        _wait_for(lambda children=children: not any(_alive(c) for c in children), 30, None, "no orphans")
+        _wait_for(lambda children=children: not any(alive(c) for c in children), 30, None, "no orphans")
         summary = json.loads((out / "sweep.json").read_text())["summary"]
         rows = _rows(out / "results.csv")
         assert summary["state"] == state and 2 <= len(rows) < 8, summary

@@ -162,18 +162,25 @@ def test_constraint_drift_stops_with_partial_log(exo, hyd, tmp_path):
     _check_partial_log(tmp_path, info.value)
 
 
-def test_interrupt_keeps_the_log(exo, hyd, tmp_path):
-    """Ctrl-C during a run: SimulationInterrupted with the log so far on disk."""
-    plant, x0 = _lsp_plant(exo, hyd)
+def _interrupted_run(plant, x0, how, tmp_path) -> sim.SimulationInterrupted:
+    """A 0.01 s run whose controller is interrupted (``how``, see Scripted) at 3 ms: the error,
+    once its partial log on disk has been checked."""
     with pytest.raises(sim.SimulationInterrupted) as info:
         sim.simulate(
             plant,
-            Scripted(np.zeros(6), 0.003, "interrupt"),
+            Scripted(np.zeros(6), 0.003, how),
             x0,
             sim.SimulationOptions(duration=0.01, progress=False),
             out_dir=tmp_path,
         )
     _check_partial_log(tmp_path, info.value)
+    return info.value
+
+
+def test_interrupt_keeps_the_log(exo, hyd, tmp_path):
+    """Ctrl-C during a run: SimulationInterrupted with the log so far on disk."""
+    plant, x0 = _lsp_plant(exo, hyd)
+    _interrupted_run(plant, x0, "interrupt", tmp_path)
 
 
 def test_a_signal_inside_a_compiled_call_is_an_interrupt_not_a_crash(exo, hyd, tmp_path):
@@ -183,16 +190,8 @@ def test_a_signal_inside_a_compiled_call_is_an_interrupt_not_a_crash(exo, hyd, t
     from exo_pin.cli_guard import exit_code
 
     plant, x0 = _lsp_plant(exo, hyd)
-    with pytest.raises(sim.SimulationInterrupted) as info:
-        sim.simulate(
-            plant,
-            Scripted(np.zeros(6), 0.003, "signal_in_compiled_call"),
-            x0,
-            sim.SimulationOptions(duration=0.01, progress=False),
-            out_dir=tmp_path,
-        )
-    _check_partial_log(tmp_path, info.value)
-    assert exit_code(info.value) == 143, exit_code(info.value)
+    err = _interrupted_run(plant, x0, "signal_in_compiled_call", tmp_path)
+    assert exit_code(err) == 143, exit_code(err)
 
     class Broken(ConstantCommand):
         def step(self, t, measurement):

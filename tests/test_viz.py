@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from processes import alive, process, processes
 
 import exo_pin
 from exo_pin import viz
@@ -74,29 +75,17 @@ def meshcat_server_pids() -> set[int]:
             except psutil.Error:
                 continue
         return pids
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            state, ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[:2]
-        except OSError:
-            continue
-        if viz.SERVER_MODULE in cmd and state != "Z" and int(ppid) == me:
-            pids.add(int(entry.name))
-    return pids
+    return {p.pid for p in processes() if viz.SERVER_MODULE in p.cmdline and p.state != "Z" and p.ppid == me}
 
 
 def describe(pids: set[int]) -> str:
     """ppid, state and command line of processes, for failure messages."""
     out = []
     for pid in sorted(pids):
-        try:
-            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            out.append(f"pid {pid} ppid {stat[1]} state {stat[0]}: {cmd.strip()}")
-        except OSError:
-            out.append(f"pid {pid} (gone)")
+        p = process(pid)
+        out.append(
+            f"pid {pid} (gone)" if p is None else f"pid {pid} ppid {p.ppid} state {p.state}: {p.cmdline}"
+        )
     return f"(this is pid {os.getpid()}) " + "; ".join(out)
 
 
@@ -635,31 +624,16 @@ class LiveCommand:
 
     def server_pids(self) -> set[int]:
         """Live meshcat servers whose parent is this command."""
-        pids = set()
-        for entry in Path("/proc").iterdir():
-            if not entry.name.isdigit():
-                continue
-            try:
-                cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-                state, ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[:2]
-            except OSError:
-                continue
-            if viz.SERVER_MODULE in cmd and state != "Z" and int(ppid) == self.proc.pid:
-                pids.add(int(entry.name))
-        return pids
+        return {
+            p.pid
+            for p in processes()
+            if viz.SERVER_MODULE in p.cmdline and p.state != "Z" and p.ppid == self.proc.pid
+        }
 
     def kill(self) -> None:
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait(timeout=10)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def _watch_live_page(page: DevToolsPage, samples: int = 8, every: float = 0.25):
@@ -707,7 +681,7 @@ def _stop_with_sigterm(cmd: LiveCommand, servers: set[int], what: str) -> None:
     rest = cmd.rest()
     assert code == 0, f"{what}: exit {code} after SIGTERM; stderr: {''.join(cmd.stderr)[-2000:]}"
     assert "[exo_pin] stopped" in rest, f"{what}: no 'stopped' line after SIGTERM: {rest}"
-    left = [pid for pid in servers if _alive(pid)]
+    left = [pid for pid in servers if alive(pid)]
     assert not left, f"{what}: meshcat server(s) left running after SIGTERM: {describe(set(left))}"
     assert "Traceback" not in "".join(cmd.stderr), (
         f"{what}: traceback on SIGTERM: {''.join(cmd.stderr)[-2000:]}"
