@@ -26,7 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, cli_guard
-from .exceptions import ExoPinError, FileMissingError, ParameterError, ScenarioError, SimulationInterrupted
+from .exceptions import (
+    ExoPinError,
+    FileMissingError,
+    ParameterError,
+    ScenarioError,
+    SimulationInterrupted,
+    interrupt_behind,
+)
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -566,6 +573,12 @@ def _run(parser: argparse.ArgumentParser, argv: list[str] | None) -> int:
     except (KeyboardInterrupt, SimulationInterrupted) as err:
         print(f"{parser.prog}: {cli_guard.interrupt_message(err)}", file=sys.stderr)
         return cli_guard.exit_code(err)
+    except SystemError as err:  # a signal inside a compiled call outside the simulator
+        stop = interrupt_behind(err)
+        if stop is None:
+            raise
+        print(f"{parser.prog}: {cli_guard.interrupt_message(stop)}", file=sys.stderr)
+        return cli_guard.exit_code(stop)
     except ExoPinError as err:
         print(f"{parser.prog}: error: {_one_line(err)}", file=sys.stderr)
         return cli_guard.exit_code(err)

@@ -45,6 +45,7 @@ __all__ = [
     "UnreachableStanceError",
     "ViewerError",
     "describe_value",
+    "interrupt_behind",
     "one_line",
 ]
 
@@ -347,3 +348,17 @@ class AllocationError(ExoPinError, RuntimeError):
 
 class ViewerError(ExoPinError, RuntimeError):
     """The meshcat server could not be started or did not answer, or an export failed."""
+
+
+def interrupt_behind(err: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM (:class:`TerminationSignal`) behind an error, if
+    one is: a signal handler that raises while a numba dispatcher runs makes the dispatcher
+    return "a result with an exception set", a SystemError chained to the interrupt."""
+    seen: set[int] = set()
+    cause = err.__cause__ or err.__context__
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return cause
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return None

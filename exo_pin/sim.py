@@ -47,6 +47,7 @@ from .exceptions import (
     PressureOutOfRangeError,
     SimulationError,
     SimulationInterrupted,
+    interrupt_behind,
 )
 from .hydraulics import HydraulicParameters
 from .io import atomic_write_bytes, atomic_write_text
@@ -493,7 +494,7 @@ def simulate(
     except KeyboardInterrupt as stop:  # Ctrl-C, or SIGTERM under exo-pin (TerminationSignal)
         raise fail(_interrupted(stop, fast.time if fast is not None else t)) from None
     except SystemError as err:  # a signal inside a compiled call: numba's "exception set"
-        stop = _chained_interrupt(err)
+        stop = interrupt_behind(err)
         if stop is None:
             raise
         raise fail(_interrupted(stop, fast.time if fast is not None else t)) from None
@@ -514,20 +515,6 @@ def simulate(
         log.save_npz(out_dir / "log.npz")
         write_json(out_dir / "metrics.json", {**metrics, "status": "complete"})
     return SimulationResult(log.truncated(), metrics, wall, x, out_dir)
-
-
-def _chained_interrupt(err: BaseException) -> KeyboardInterrupt | None:
-    """The Ctrl-C or SIGTERM (:class:`~exo_pin.exceptions.TerminationSignal`) behind an error, if
-    one is: a signal handler that raises while a numba dispatcher runs makes the dispatcher
-    return "a result with an exception set", a SystemError chained to the interrupt."""
-    seen: set[int] = set()
-    cause = err.__cause__ or err.__context__
-    while cause is not None and id(cause) not in seen:
-        if isinstance(cause, KeyboardInterrupt):
-            return cause
-        seen.add(id(cause))
-        cause = cause.__cause__ or cause.__context__
-    return None
 
 
 def _interrupted(stop: KeyboardInterrupt, t: float) -> SimulationInterrupted:

@@ -214,3 +214,30 @@ def test_reproduce_quick_end_to_end(tmp_path):
             if c["verdict"] != "inconclusive":
                 assert abs(c["effect"]) >= 3 * c["noise"], (key, p, c)
     assert len(list((out / "logs").glob("*.npz"))) == 40  # 20 runs, each also at half the period
+
+
+def test_a_signal_inside_a_compiled_call_during_set_up_exits_like_the_signal(monkeypatch, capsys):
+    """A SIGTERM that lands in a numba call outside the simulator (building a run) reaches the
+    CLI as a SystemError chained to the TerminationSignal: exit 143 and one line, no
+    traceback; a SystemError without an interrupt behind it is not swallowed."""
+    import signal
+
+    from exo_pin import cli
+    from exo_pin.exceptions import TerminationSignal
+
+    def interrupted(args):
+        try:
+            raise TerminationSignal(signal.SIGTERM)
+        except TerminationSignal as stop:
+            raise SystemError("CPUDispatcher returned a result with an exception set") from stop
+
+    monkeypatch.setattr(cli, "_cmd_info", interrupted)
+    assert cli.main(["info"]) == 143
+    assert capsys.readouterr().err.strip() == "exo-pin: interrupted by SIGTERM"
+
+    def broken(args):
+        raise SystemError("not an interrupt")
+
+    monkeypatch.setattr(cli, "_cmd_info", broken)
+    with pytest.raises(SystemError, match="not an interrupt"):
+        cli.main(["info"])
