@@ -427,13 +427,12 @@ def walk_with_wearer(exo):
 def test_wearer_foot_loads_match_reference(exo, hyd, rng, walk_with_wearer):
     """The wearer's weight on the foot plates (exo_pin.human.wearer): at states across the
     walk's phases the compiled derivative and RK4 step equal the reference's to 1e-9; the load
-    reaches the ground (the stance foot's normal force grows by it); and over the walk the two
-    plates carry the wearer's weight on average (momentum consistency). Where the loaded
+    reaches the ground (the stance foot's normal force grows by it) (the schedule itself:
+    tests/test_wearer.py). Where the loaded
     feet are flat on the ground, the ground carries the whole load at once."""
     from exo_pin.interface import InterfaceParameters
 
     walk, loads = walk_with_wearer
-    assert abs(loads.force.sum(axis=1).mean() - 75.0 * 9.81) < 1e-9 * 75.0 * 9.81
     iface = InterfaceParameters.uniform(1e4, 500.0)
     for t in (0.0, 0.3, 0.5, 0.56, 0.62):
         phase = P.phase_by_name(walk.phase_name_at(t))

@@ -164,6 +164,9 @@ class AdaptiveRobustLowLevel:
         self._signals: dict[str, np.ndarray] = {}
         self._allocator = None
         self._fallbacks: dict[str, int] = {}
+        #: the wearer's plate loads (Measurement.foot_loads) enter the dynamics as known wrenches
+        self.plate_loads_known = True
+        self._plate = None
 
     def gains_for(self, phase: Phase) -> ARCGains:
         return self._gain_table.get(phase.name, self._gain_table.get("default", ARCGains()))
@@ -173,6 +176,7 @@ class AdaptiveRobustLowLevel:
         self.exo = context.exo
         self.params = context.hydraulics
         self.dt = context.dt
+        self._plate = None
         m = context.measurement
         self.phase = None
         self._allocator = None
@@ -236,6 +240,15 @@ class AdaptiveRobustLowLevel:
 
     # ------------------------------------------------------------------ per sample
     def command(self, t: float, m: Measurement, desired: DesiredMotion) -> np.ndarray:
+        if m.foot_loads is not None and self.plate_loads_known:
+            # the plates' force sensors: the wearer's weight is a known external wrench of the
+            # dynamics (observer, Eq. 39) and of the allocation's contact rows
+            if self._plate is None:
+                from ..human.wearer import PlateWrench
+
+                self._plate = PlateWrench(self.exo)
+            W = self._plate(m.q, m.foot_loads, m.phase)
+            m = m._replace(F_hm=np.asarray(m.F_hm, dtype=float) + W, foot_loads=None)
         if m.phase is not self.phase:
             self._enter_phase(m.phase, m)
         if self._tick is not None:

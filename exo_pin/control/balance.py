@@ -176,9 +176,12 @@ class BalancingForceReference:
                     margins.append(margin)
         return [self._points[n] for n in names], np.array(margins, dtype=float)
 
-    def update(self, q, F_hm, phase, v, a) -> np.ndarray:
+    def update(self, q, F_hm, phase, v, a, plate=None) -> np.ndarray:
         """F_ref (9,) [N, N m] at the measured q (9,), F_hm (9,) and phase, for the desired
-        velocity v (9,) and acceleration a (9,); advances the filter by one sample."""
+        velocity v (9,) and acceleration a (9,); advances the filter by one sample. ``plate``
+        (9,): the wearer's plate loads as wrenches at the cuffs
+        (:class:`~exo_pin.human.wearer.PlateWrench`), known external wrenches of the base rows
+        (they load the ground points), or None."""
         s = self.settings
         model, data = self.exo.model, self.data
         points, margins = self._phase_points(phase)
@@ -189,6 +192,8 @@ class BalancingForceReference:
         Jh = Jfull[:, :3]  # (9, 3)
         F = np.asarray(F_hm, dtype=float).copy()
         F[s.component] = 0.0
+        if plate is not None:
+            F += plate
         b = tau[:3] - Jh.T @ F
         n = len(points)
         nz = 2 * n + 1

@@ -167,6 +167,7 @@ class ForceIntentInference:
     def reset(self, context: ControllerContext) -> None:
         self.exo = context.exo
         self.dt = context.dt
+        self._plate = None
         m = context.measurement
         self.K_f = 1.0 / np.asarray(self.interface.stiffness, dtype=float)  # nominal compliance K_f = K^-1
         self.x1 = np.zeros(9)
@@ -278,7 +279,14 @@ class ForceIntentInference:
 
     def _desired_balanced(self, t: float, m: Measurement) -> DesiredMotion:
         """desired() on F_hm - F_ref (:mod:`exo_pin.control.balance`)."""
-        F_ref = self.balance.update(m.q, m.F_hm, m.phase, self._v_d, self._a_d)
+        plate = None
+        if m.foot_loads is not None:
+            if self._plate is None:
+                from ..human.wearer import PlateWrench
+
+                self._plate = PlateWrench(self.exo)
+            plate = self._plate(m.q, m.foot_loads, m.phase)
+        F_ref = self.balance.update(m.q, m.F_hm, m.phase, self._v_d, self._a_d, plate)
         d = self._desired(t, m._replace(F_hm=np.asarray(m.F_hm, dtype=float) - F_ref))
         if self._signals is not None:
             self._signals["force_reference"] = F_ref

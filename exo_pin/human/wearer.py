@@ -3,24 +3,29 @@
 The wearer stands on the foot plates, so the wearer's weight reaches the ground through the
 exoskeleton's feet. It is modelled as a vertical load on each plate, applied at the wearer's
 centre of pressure along that sole, prescribed by the wearer's gait (like the wearer's motion,
-:class:`~exo_pin.human.WalkingMotion`, it is not simulated):
+:class:`~exo_pin.human.WalkingMotion`, it is not simulated) on the walk's stride clocks
+(:class:`~exo_pin.human.WalkingPattern`: the right foot's ``sigma_r(t) = start_fraction +
+clock(t) / stride_time``, the left's ``sigma_r - 1/2``; D the double-support window):
 
-- the total, ``F_L + F_R = m g (1 + e(t))``, carries the double hump of the vertical ground
-  reaction of gait: e = c cos(2 pi sigma) over each single support (sigma in [0, 1] its
-  fraction), so the load peaks at loading response and push-off and dips at mid-stance, and
-  e = c in double support, with c = ``hump`` (default 0.2: peaks 1.2 and valley 0.8 body
-  weights, close to Winter's *Biomechanics and Motor Control of Human Movement*, 4th ed.,
-  2009, Fig. 5.21), less its mean over the walk, so that the loads are momentum-consistent:
-  ``mean(F_L + F_R) = m g`` exactly (the wearer's centre of mass ends where it started,
-  vertically);
+- the total, ``F_L + F_R = m g (1 + r(t)^2 (e(sigma) - 2 c D))``, carries the double hump of
+  the vertical ground reaction of gait: e = c cos(2 pi s) over each single support (s in
+  [0, 1] its fraction), so the load peaks at loading response and push-off and dips at
+  mid-stance, and e = c in double support, with c = ``hump`` (default 0.2: peaks 1.2 and
+  valley 0.8 body weights, close to Winter's *Biomechanics and Motor Control of Human
+  Movement*, 4th ed., 2009, Fig. 5.21). ``2 c D`` is e's mean over a stride, so at the gait's
+  pace the loads are momentum-consistent, ``mean(F_L + F_R) = m g`` over every stride (the
+  wearer's centre of mass ends each stride at the height it started); the hump is the
+  centre of mass's vertical acceleration, so it scales with the square of the clock's rate r
+  (0 to 1 over the start ramp): a wearer standing at rest puts exactly m g on the plates;
 - a single support's foot carries all of it; in double support the load passes from the
   trailing to the leading foot as ``1 - (1 - u)^2`` of the double support's fraction u: the
   leading foot loads quickly after heel strike (a fifth of the load within the first tenth of
   the double support, the loading response) and the trailing one unloads smoothly to toe off;
-- the centre of pressure moves along each sole from near the heel at heel strike to near the
-  toe at toe off, linearly in that stance's fraction (``cop_margin`` inside each end); a stance
-  cut by the start of the walk counts as if it had begun a double support (a sixth of a
-  nominal stance) before it.
+- the centre of pressure rolls along each sole with the foot: at the heel point while the
+  foot pivots on its heel (heel strike to foot flat), from the heel to the toe point over foot
+  flat (linearly in the stride fraction), at the toe point while the foot pivots on its toe
+  (heel off to toe off). A wearer whose heel has risen stands on the forefoot, the pivot, so
+  the load never presses down a heel the foot has lifted, nor a toe it has not put down.
 
 :class:`WearerLoad` holds these on the walk's time grid; :meth:`WearerLoad.at` samples them
 (linear interpolation) and :func:`plate_wrenches` turns them into the wrench each plate's load
@@ -37,9 +42,9 @@ import pinocchio as pin
 
 from .. import _validate
 from ..exceptions import ParameterError
-from .walking import SWING, WalkingMotion
+from .walking import WalkingMotion
 
-__all__ = ["FootPlateLoads", "WearerLoad", "cuff_offsets", "plate_wrenches"]
+__all__ = ["FootPlateLoads", "PlateWrench", "WearerLoad", "cuff_offsets", "plate_wrenches"]
 _FEET = (("l_sole", "l_heel", "l_toe", "l_cuff"), ("r_sole", "r_heel", "r_toe", "r_cuff"))
 
 
@@ -59,13 +64,11 @@ class WearerLoad:
     """The wearer's foot-plate loads over a walk (see the module docstring).
 
     Args:
-        walk: the wearer's :class:`~exo_pin.human.WalkingMotion` (its foot states give the
-            stances; its grid is this load's).
+        walk: the wearer's :class:`~exo_pin.human.WalkingMotion` (its pattern's stride clocks
+            give the stances; its grid is this load's).
         mass: the wearer's mass [kg], >= 0 (0: no load).
         exo: the exoskeleton (its heel and toe offsets along the soles).
         gravity: [m/s^2].
-        cop_margin: how far inside the heel and the toe the centre of pressure starts and
-            ends [m].
         hump: c of the module docstring, in [0, 1).
 
     Attributes:
@@ -73,16 +76,7 @@ class WearerLoad:
         mass: [kg].
     """
 
-    def __init__(
-        self,
-        walk: WalkingMotion,
-        mass: float,
-        exo,
-        *,
-        gravity: float = 9.81,
-        cop_margin: float = 0.02,
-        hump: float = 0.2,
-    ):
+    def __init__(self, walk: WalkingMotion, mass: float, exo, *, gravity: float = 9.81, hump: float = 0.2):
         m = float(mass)
         if not (math.isfinite(m) and m >= 0.0):
             raise ParameterError(f"wearer mass: expected a number >= 0 [kg], got {mass!r}")
@@ -90,48 +84,33 @@ class WearerLoad:
         self.spacing = walk.spacing
         self._inv = 1.0 / walk.spacing
         g = _validate.positive("gravity", gravity)
-        margin = float(cop_margin)
         c = float(hump)
         if not (math.isfinite(c) and 0.0 <= c < 1.0):
             raise ParameterError(f"hump: expected a number in [0, 1), got {hump!r}")
-        states = np.asarray(walk.foot_states)
-        n = states.shape[0]
-        offsets = _sole_offsets(exo)
-        stance = states != SWING  # (n, 2)
-        both = stance.all(axis=1)
-        share = np.where(stance[:, 0], 1.0, 0.0)  # the left foot's share of the total
-        e = np.full(n, c)
-        for a, b in _runs(~both):  # single supports (or flight): e = c cos(2 pi sigma)
-            sigma = (np.arange(a, b) - a + 0.5) / (b - a)
-            e[a:b] = c * np.cos(2 * np.pi * sigma)
-        for a, b in _runs(both):  # double supports: the load goes to the leading foot
-            u = (np.arange(a, b) - a + 0.5) / (b - a)
-            smooth = 1.0 - (1.0 - u) ** 2  # the loading response: fast at heel strike, level at toe off
-            before = a - 1 if a > 0 else None
-            after = b if b < n else None
-            left_leads = (before is not None and not stance[before, 0]) or (
-                after is not None and not stance[after, 1]
-            )
-            share[a:b] = smooth if left_leads else 1.0 - smooth
-        flight = ~stance.any(axis=1)
-        total = m * g * (1.0 + e - e.mean())
-        total[flight] = 0.0
-        force = np.column_stack((share * total, (1.0 - share) * total))
-        cop = np.zeros((n, 2))
-        for k in range(2):
-            runs = _runs(stance[:, k])
-            full = [b - a for a, b in runs if a > 0 and b < n]
-            nominal = float(np.median(full)) if full else float(max((b - a for a, b in runs), default=1))
-            x_h, x_t = offsets[k]
-            for a, b in runs:
-                start = a if a > 0 else min(b - nominal, -nominal / 6.0)
-                span = (b - start) if a > 0 or b == n else max(b - start, 1.0)
-                if b == n and a > 0:
-                    span = max(nominal, b - a)
-                s_ = np.clip((np.arange(a, b) - start + 0.5) / span, 0.0, 1.0)
-                cop[a:b, k] = (x_h + margin) + (x_t - x_h - 2 * margin) * s_
-            cop[~stance[:, k], k] = 0.5 * (x_h + x_t)
-        self.force = np.ascontiguousarray(force)
+        pat = walk.pattern
+        n = np.asarray(walk.foot_states).shape[0]
+        t = np.arange(n) * walk.spacing
+        D, ff, ho, to = pat.double_support, pat.foot_flat, pat.heel_off, pat.stance_fraction
+        sigma_r = pat.start_fraction + pat.clock(t) / pat.stride_time
+        rate = np.gradient(pat.clock(t), walk.spacing) if pat.start_ramp > 0.0 else np.ones(n)
+        f_r = sigma_r - np.floor(sigma_r)  # the right foot's stride fraction
+        half = f_r % 0.5  # the leading foot's: double support [0, D), single support [D, 1/2)
+        double = half < D
+        e = np.where(double, c, c * np.cos(2.0 * np.pi * (half - D) / (0.5 - D)))
+        total = m * g * (1.0 + rate**2 * (e - 2.0 * c * D))
+        u = np.clip(half / D, 0.0, 1.0)
+        lead = 1.0 - (1.0 - u) ** 2
+        right_leads = f_r < 0.5  # the right heel struck last
+        left_share = np.where(
+            double, np.where(right_leads, 1.0 - lead, lead), np.where(right_leads, 0.0, 1.0)
+        )
+        self.force = np.ascontiguousarray(np.column_stack((left_share * total, (1.0 - left_share) * total)))
+        cop = np.empty((n, 2))
+        for k, (x_h, x_t) in enumerate(_sole_offsets(exo)):
+            sigma = sigma_r - 0.5 if k == 0 else sigma_r
+            f = sigma - np.floor(sigma)
+            roll = np.clip((f - ff) / (ho - ff), 0.0, 1.0)  # heel pivot 0, foot flat 0..1, toe pivot 1
+            cop[:, k] = np.where(f < to, x_h + (x_t - x_h) * roll, 0.5 * (x_h + x_t))
         self.cop = np.ascontiguousarray(cop)
         self.force.flags.writeable = False
         self.cop.flags.writeable = False
@@ -150,12 +129,6 @@ class WearerLoad:
             f"WearerLoad({self.mass:g} kg, mean total {self.force.sum(axis=1).mean():.1f} N, "
             f"peak per foot {self.force.max():.1f} N)"
         )
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[start, stop) of the runs of True in a boolean array."""
-    d = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
-    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
 
 
 def _sole_offsets(exo) -> tuple[tuple[float, float], ...]:
@@ -209,3 +182,35 @@ def plate_wrenches(
         W[4 + 3 * k] = -F
         W[5 + 3 * k] = -F * ((float(loads.cop[k]) - cx) * math.cos(th) + cy * math.sin(th))
     return W
+
+
+class PlateWrench:
+    """The plates' loads as wrenches at the cuffs at a configuration, for one model: the
+    helper of everything that puts the measured plate loads into a model's dynamics (the
+    plant, C2's dynamics and allocation, the balancing reference).
+
+    Args:
+        exo: the (controller's or plant's) :class:`~exo_pin.model.ExoModel`.
+    """
+
+    def __init__(self, exo):
+        self.exo = exo
+        self.offsets = cuff_offsets(exo)
+        self._zero = np.zeros(exo.model.nv)
+
+    def __call__(self, q: np.ndarray, loads: FootPlateLoads, phase=None) -> np.ndarray:
+        """The wrench (9,) [N, N, N m] (back, l_cuff, r_cuff; the back's part zero) of the
+        loads at configuration q (9,); a new array. With a ``phase``
+        (:class:`~exo_pin.phases.Phase`), only the plates of the feet it has in stance (a foot
+        the controller moves through the air is not held up against a load; the ground
+        carries a plate's load when its foot is down)."""
+        from ..interface import exo_interaction_state
+
+        poses = exo_interaction_state(self.exo, q, self._zero).poses
+        W = plate_wrenches(loads, (poses[5], poses[8]), self.offsets)
+        if phase is not None:
+            feet = {c.foot for c in phase.contacts}
+            for k, foot in ((3, "left"), (6, "right")):
+                if foot not in feet:
+                    W[k : k + 3] = 0.0
+        return W
