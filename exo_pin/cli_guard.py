@@ -316,9 +316,10 @@ def add_walk_load_options(parser: argparse.ArgumentParser) -> None:
         parser,
         "--wearer-mass",
         nonnegative_float,
-        0.0,
+        None,
         "KG",
-        "the wearer's mass standing on the foot plates [kg] (default 0: none)",
+        "the wearer's mass standing on the foot plates [kg], 0 for none (default 75 with --contact "
+        "unilateral, 0 with --contact phase)",
     )
     number_option(
         parser,

@@ -92,14 +92,17 @@ def test_walk_parameters_refuse_a_bad_pack():
 
 @pytest.mark.slow
 def test_a_walk_with_a_pack_starts_with_the_ground_carrying_it(exo):
-    """The walk's plant carries the pack: in its first logged sample (at rest, no interaction
-    force yet) the ground carries (32 kg + pack) g; the metrics name the pack."""
+    """The walk's plant carries the pack and the wearer: in its first logged sample (standing
+    at rest, no interaction force yet) the ground carries (32 kg + pack + wearer) g; the
+    metrics name both."""
     result = run_walk(WalkParameters(payload_mass=10.0).with_steps(1), progress=False, exo=exo)
     log, m = result.log, result.metrics
     assert m["payload_kg"] == 10.0 and m["parameters"]["payload_known"] is True
+    assert m["wearer_mass_kg"] == 75.0  # the unilateral walk's default wearer
     ground = log["F_L"][0, 1] + log["F_R"][0, 1]
     assert np.abs(log["F_hm"][0]).max() < 1e-9
-    assert ground == pytest.approx(9.81 * 42.0, rel=1e-9), ground
+    assert ground == pytest.approx(9.81 * (42.0 + 75.0), rel=1e-9), ground
+    assert m["ground_weight_share"] == pytest.approx(1.0, abs=0.02), m["ground_weight_share"]
     # the default log keeps 1 kHz of the 10 kHz control samples
     assert m["parameters"]["log_rate_Hz"] == 1000.0
     np.testing.assert_allclose(np.diff(log["t"]), 1e-3, rtol=1e-9)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from exo_pin.hydraulics import HydraulicParameters, supply_flow, valve_flows
@@ -112,7 +113,21 @@ def _synthetic_log(exo, hyd, n=400, dt=0.01):
     u[:, 0] = 0.5 * hyd.voltage_limit
     P1 = np.full((n, 6), 3.0e6)
     P2 = np.full((n, 6), 2.0e6)
-    signals = {"t": t, "q": q, "v": v, "tau": tau, "F_hm": F, "u": u, "P1": P1, "P2": P2}
+    F_L, F_R = np.zeros((n, 3)), np.zeros((n, 3))
+    F_L[:, 1] = np.where(np.arange(n) % 2 == 0, 1200.0, 400.0)  # ground: mean 800 N + 300 N
+    F_R[:, 1] = 300.0
+    signals = {
+        "t": t,
+        "q": q,
+        "v": v,
+        "tau": tau,
+        "F_hm": F,
+        "u": u,
+        "P1": P1,
+        "P2": P2,
+        "F_L": F_L,
+        "F_R": F_R,
+    }
     return SimulationLog(signals, ("LSP",), n, {})
 
 
@@ -146,3 +161,6 @@ def test_sizing_metrics_on_a_synthetic_log(exo, hyd):
     assert m["back_vertical_force_mean_N"] == pytest.approx(4.0)
     assert m["payload_back_share"] == pytest.approx(4.0 / (10.0 * GRAVITY), rel=1e-12)
     assert sizing_metrics(exo, hyd, log)["payload_back_share"] == 0.0
+    assert m["ground_vertical_force_mean_N"] == pytest.approx(1100.0, rel=1e-12)
+    carried = (pin.computeTotalMass(exo.model) + 10.0 + 75.0) * GRAVITY
+    assert m["ground_weight_share"] == pytest.approx(1100.0 / carried, rel=1e-12)

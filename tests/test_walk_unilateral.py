@@ -38,9 +38,12 @@ def test_four_step_unilateral_walk_completes(walk4):
     # heel offs and toe offs by unloading: DSP followed by DSP, LTO by LTO (RTO by RTO)
     assert any(a == b == "DSP" for a, b in itertools.pairwise(seq)), seq
     assert any(a == b == "LTO" for a, b in itertools.pairwise(seq)), seq
-    # the first single support stands flat: no contact event before the first heel strike
-    first_strike = next(t for t, name in m["transitions_s"] if name == "RHS")
-    assert not [e for e in m["contact_events"] if e[0] < first_strike - 1e-9], m["contact_events"][:3]
+    # the standing start stands flat: no contact event before the wearer's first heel rises
+    assert seq[0] == "DSP" and m["wearer_mass_kg"] == 75.0
+    first_heel_off = next(t for t, name in walk4.human.schedule() if name == "LTO")
+    assert not [e for e in m["contact_events"] if e[0] < first_heel_off - 1e-9], m["contact_events"][:3]
+    # the ground carries exoskeleton + wearer
+    assert abs(m["ground_weight_share"] - 1.0) < 0.02, m["ground_weight_share"]
 
 
 @pytest.mark.slow

@@ -103,10 +103,11 @@ class WalkingPattern:
                 f"got {self.heel_fraction} + {self.flat_fraction}"
             )
         x = finite_number("WalkingPattern.start_fraction", self.start_fraction)
-        if not self.stance_fraction < x < 1.0:
+        lo, hi = self.standing_window
+        if not (self.stance_fraction < x < 1.0 or lo <= x <= hi):
             raise ParameterError(
                 f"WalkingPattern.start_fraction: expected a value in the right swing "
-                f"({self.stance_fraction}, 1), got {x!r}"
+                f"({self.stance_fraction}, 1) or, standing on both flat feet, in [{lo:.6g}, {hi:.6g}], got {x!r}"
             )
         object.__setattr__(self, "start_fraction", x)
         x = finite_number("WalkingPattern.start_ramp", self.start_ramp)
@@ -123,6 +124,20 @@ class WalkingPattern:
         u = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
         ramp = T * u**4 * (u * (u - 3.0) + 2.5)  # the integral of smoothstep5 (u^6 - 3 u^5 + 5/2 u^4)
         return np.where(u < 1.0, ramp, np.asarray(t, dtype=float) - 0.5 * T)
+
+    @property
+    def standing_window(self) -> tuple[float, float]:
+        """The right foot's stride fractions [-] of its second stride, (1 + foot flat,
+        1 + heel off - 1/2), in which both feet are flat (the double support after the right
+        heel strike, before the left heel rises): a ``start_fraction`` there starts the walk
+        standing on both feet (with a ``start_ramp``, at rest)."""
+        return (1.0 + self.foot_flat, 0.5 + self.heel_off)
+
+    @property
+    def standing_start(self) -> float:
+        """The middle of :attr:`standing_window` [-]."""
+        lo, hi = self.standing_window
+        return 0.5 * (lo + hi)
 
     @property
     def stride_time(self) -> float:

@@ -167,7 +167,8 @@ def walk_metrics(log, transitions, feasibility: dict, human: WalkingMotion) -> d
     [m, rad].
     """
     sequence = [log.meta.get("initial_phase", "LSP")] + [name for _, name in transitions]
-    steps, double = 0, False  # a step: a double support, then the next single support
+    # a step: a double support, then the next single support (a standing start: its first)
+    steps, double = 0, sequence[0] == "DSP"
     for name in sequence[1:]:
         if name == "DSP":
             double = True

@@ -19,7 +19,11 @@ __all__ = [
     "NORMAL_FORCE_MARGIN",
     "PAYLOAD_BODY",
     "PAYLOAD_COM",
+    "START_ACCELERATION",
+    "START_RAMP_MIN",
+    "WEARER_MASS",
     "WalkParameters",
+    "start_ramp_for",
     "walk_gain_overrides",
 ]
 
@@ -131,6 +135,28 @@ def walk_gain_overrides(
     return out
 
 
+#: The default wearer [kg] of the unilateral walk: the 75 kg load BLEEX was designed to carry
+#: (Zoss, Kazerooni and Chu, "Biomechanical design of the Berkeley lower extremity exoskeleton
+#: (BLEEX)", IEEE/ASME Trans. Mechatronics 11(2), 2006), close to an adult man's mean mass.
+WEARER_MASS = 75.0
+
+#: The wearer's largest forward acceleration when starting to walk [m/s^2] and the shortest
+#: start ramp [s] (:func:`start_ramp_for`).
+START_ACCELERATION = 1.0
+START_RAMP_MIN = 0.6
+
+
+def start_ramp_for(speed: float) -> float:
+    """The unilateral walk's default start ramp [s] for a walk at ``speed`` [m/s]: the wearer
+    reaches the speed with a peak acceleration of :data:`START_ACCELERATION` (the ramp's clock
+    rate is a quintic smoothstep, whose peak slope is 15/8 of its mean), never in less than
+    :data:`START_RAMP_MIN`: ``max(0.6, 1.875 v / 1.0)``. At 0.32 m/s that is the 0.6 s ramp the
+    walk was developed with; at 1 m/s 1.875 s, about one and a half strides at 100 steps/min
+    (with 0.6 s the stance foot rocks back onto its heel in the first 0.35 s of a 1 m/s walk:
+    the exoskeleton's inertia, accelerated forward at up to 3 m/s^2 above its feet; docs/walk.md)."""
+    return max(START_RAMP_MIN, 1.875 * float(speed) / START_ACCELERATION)
+
+
 #: Per contact model, the walk's defaults of the settings left None in :class:`WalkParameters`:
 #: the phase-locked walk is the paper's set-up (and today's results); the unilateral walk needs
 #: the wearer's pose feed-forward, contact-aware rows in every phase, FARC's balancing force
@@ -147,6 +173,8 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "start_ramp": 0.0,
         "heel_strike_K4": 0.0,
         "allocation_smoothing": 0,
+        "wearer_mass": 0.0,
+        "standing_start": False,
     },
     "unilateral": {
         "dynamic_start": False,
@@ -155,9 +183,11 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "allocation_mu": 0.7,
         "relax": False,
         "balance": True,
-        "start_ramp": 0.6,
+        "start_ramp": START_RAMP_MIN,  # None: start_ramp_for(pattern.speed)
         "heel_strike_K4": 0.0,
         "allocation_smoothing": 50,
+        "wearer_mass": WEARER_MASS,
+        "standing_start": True,
     },
 }
 
@@ -183,7 +213,8 @@ class WalkParameters:
             controller's observers seeded with that velocity; False: pressures that hold it
             still (the exoskeleton then starts by braking).
         wearer_mass: the wearer's mass [kg] standing on the foot plates
-            (:class:`~exo_pin.human.wearer.WearerLoad`); 0 for none.
+            (:class:`~exo_pin.human.wearer.WearerLoad`); 0 for none; None: the contact
+            model's default (unilateral :data:`WEARER_MASS`, phase 0: the paper's walk).
         payload_mass: a pack on the back frame [kg], 0 <= m <= :data:`MAX_PAYLOAD_KG`; 0 for
             none. A point mass at ``payload_com`` on the pelvis link of the plant's model
             (:meth:`exo_pin.model.ExoModel.with_added_mass`, as Set 3's ``[payload]``).
@@ -212,7 +243,14 @@ class WalkParameters:
         heel_strike_K4: C2's K4 in heel strike [1/s] (:func:`walk_gain_overrides`); 0: the
             other phases' (K4 = 100).
         start_ramp: the wearer starts at rest and reaches the gait's pace over this time [s]
-            (:attr:`~exo_pin.human.WalkingPattern.start_ramp`; it replaces the pattern's).
+            (:attr:`~exo_pin.human.WalkingPattern.start_ramp`; it replaces the pattern's);
+            None: unilateral :func:`start_ramp_for` the pattern's speed, phase 0.
+        standing_start: the walk starts standing on both flat feet (the pattern's
+            ``start_fraction`` replaced by :attr:`~exo_pin.human.WalkingPattern.standing_start`,
+            the middle of the double support after a right heel strike; with the start ramp at
+            rest, the chamber pressures holding that stance), the first step the left foot's;
+            False: the pattern's start (by default in left single support, the right foot in
+            its swing). None: the contact model's default (unilateral True, phase False).
         dynamic_start, human_feedforward, point_margin, allocation_mu, relax: None takes the
             contact model's default (:data:`CONTACT_DEFAULTS`).
     """
@@ -228,7 +266,7 @@ class WalkParameters:
     blend_time: float = 0.1
     normal_force_margin: float | None = NORMAL_FORCE_MARGIN
     contact: str = "unilateral"
-    wearer_mass: float = 0.0
+    wearer_mass: float | None = None
     payload_mass: float = 0.0
     payload_com: tuple[float, float, float] = PAYLOAD_COM
     payload_known: bool = True
@@ -242,9 +280,10 @@ class WalkParameters:
     start_ramp: float | None = None
     heel_strike_K4: float | None = None
     allocation_smoothing: int | None = None
+    standing_start: bool | None = None
 
     def __post_init__(self):
-        if (
+        if self.wearer_mass is not None and (
             isinstance(self.wearer_mass, bool)
             or not isinstance(self.wearer_mass, int | float)
             or not (math.isfinite(self.wearer_mass) and self.wearer_mass >= 0.0)
@@ -287,6 +326,12 @@ class WalkParameters:
             raise ParameterError(
                 f"WalkParameters.contact: expected one of {list(CONTACT_MODELS)}, got {self.contact!r}"
             )
+        if (
+            self.start_ramp is None
+            and self.contact == "unilateral"
+            and isinstance(self.pattern, WalkingPattern)
+        ):
+            object.__setattr__(self, "start_ramp", start_ramp_for(self.pattern.speed))
         for name, value in CONTACT_DEFAULTS[self.contact].items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
@@ -300,6 +345,14 @@ class WalkParameters:
         if not isinstance(self.pattern, WalkingPattern):
             raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
         object.__setattr__(self, "pattern", replace(self.pattern, start_ramp=float(ramp)))
+        if not isinstance(self.standing_start, bool):
+            raise ParameterError(
+                f"WalkParameters.standing_start: expected True, False or None, got {self.standing_start!r}"
+            )
+        if self.standing_start:
+            object.__setattr__(
+                self, "pattern", replace(self.pattern, start_fraction=self.pattern.standing_start)
+            )
         k4 = self.heel_strike_K4
         if isinstance(k4, bool) or not isinstance(k4, int | float) or not (math.isfinite(k4) and k4 >= 0.0):
             raise ParameterError(f"WalkParameters.heel_strike_K4: expected a gain >= 0 [1/s], got {k4!r}")

@@ -26,6 +26,10 @@ control periods, uniform in time):
   (up: the wearer holds up part of the exoskeleton and pack), over the pack's weight
   ``m_p g``; 0 without a payload. ``back_vertical_force_mean_N`` is that mean force [N] (it is
   not zero without a pack: the balancing reference and the lag forces also act on the strap).
+- ``ground_vertical_force_mean_N``: the mean of the ground's vertical force on both feet
+  (``F_L``, ``F_R``'s y); ``ground_weight_share`` that over the weight of exoskeleton + pack +
+  wearer (``computeTotalMass`` of ``exo`` plus both masses, times g): 1 when the ground carries
+  all three, up to the change of vertical momentum over the log's span.
 """
 
 from __future__ import annotations
@@ -115,6 +119,12 @@ def sizing_metrics(
         }
         for j, name in enumerate(JOINT_NAMES)
     }
+    # the ground carries exoskeleton + pack + wearer: its mean vertical force over their weight
+    # (1 up to the change of vertical momentum between the first and last sample over the span)
+    carried = (pin.computeTotalMass(exo.model) + payload_kg + wearer_mass_kg) * GRAVITY
+    ground = float((log["F_L"][:, 1] + log["F_R"][:, 1]).mean())
+    out["ground_vertical_force_mean_N"] = ground
+    out["ground_weight_share"] = ground / carried
     lift = float(F[:, 1].mean())
     out["back_vertical_force_mean_N"] = lift
     out["payload_back_share"] = lift / (payload_kg * GRAVITY) if payload_kg > 0.0 else 0.0
