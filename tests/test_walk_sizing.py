@@ -164,3 +164,22 @@ def test_sizing_metrics_on_a_synthetic_log(exo, hyd):
     assert m["ground_vertical_force_mean_N"] == pytest.approx(1100.0, rel=1e-12)
     carried = (pin.computeTotalMass(exo.model) + 10.0 + 75.0) * GRAVITY
     assert m["ground_weight_share"] == pytest.approx(1100.0 / carried, rel=1e-12)
+
+
+def test_drift_metrics_see_a_state_that_grows_with_the_walk():
+    from exo_pin.walk.metrics import drift_metrics
+
+    n = 400
+    t = np.arange(n) * 0.01
+    grow = np.zeros((n, 9))
+    grow[:, 0] = 2.0 * t  # a force integral growing linearly: 0..2 s, then 6..8 s
+    x_h = np.zeros((n, 9))
+    x_h[:, 3] = 5.0 + t  # the wearer walks away; the adapted pose follows 0.01 m behind
+    x_m = x_h.copy()
+    x_m[:, 3] -= 0.01
+    log = SimulationLog({"t": t, "force_integral": grow, "x_m": x_m, "x_h": x_h}, ("LSP",), n, {})
+    m = drift_metrics(log)
+    assert m["force_integral"] == pytest.approx([2.0 * t[99], 2.0 * t[-1]], rel=1e-12)
+    assert m["adapted_pose_gap"] == pytest.approx([0.01, 0.01], rel=1e-9)
+    assert drift_metrics(SimulationLog({"t": t[:5]}, ("LSP",), 5, {})) == {}
+    assert drift_metrics(SimulationLog({"t": t}, ("LSP",), n, {})) == {}  # no FARC signals

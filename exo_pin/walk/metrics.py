@@ -14,7 +14,15 @@ from ..human import WalkingMotion
 from ..model import ExoModel
 from ..phases import phase_by_name
 
-__all__ = ["contact_geometry", "contact_metrics", "feasibility", "feasibility_unilateral", "walk_metrics"]
+__all__ = [
+    "DRIFT_SIGNALS",
+    "contact_geometry",
+    "contact_metrics",
+    "drift_metrics",
+    "feasibility",
+    "feasibility_unilateral",
+    "walk_metrics",
+]
 
 _SINGLE_SUPPORT = ("LSP", "RSP")
 
@@ -197,3 +205,32 @@ def walk_metrics(log, transitions, feasibility: dict, human: WalkingMotion) -> d
         "feasibility_first_violations": list(feasibility["first"]),
         "constraint_residual_max": float(np.nanmax(log["constraint_residual"])) if log.n else 0.0,
     }
+
+
+#: The controller states :func:`drift_metrics` follows: (log signal, name in the metrics).
+DRIFT_SIGNALS = (("force_integral", "force_integral"), ("x_m", "adapted_pose_gap"))
+
+
+def drift_metrics(log) -> dict:
+    """Whether a controller state grows with the walk's length: for FARC's force integral
+    ``x1 = int F_hm dt`` (``force_integral`` [N s, N s, N m s]) and the gap between its adapted
+    pose and the wearer's (``x_m - x_h`` [m, m, rad]), the largest magnitude of any component
+    over the first and over the last quarter of the log, ``{"force_integral": [first, last],
+    "adapted_pose_gap": [first, last]}``; a drift shows as last >> first. Signals the log
+    does not hold are left out (a controller without FARC); ``{}`` below 8 samples."""
+    out: dict = {}
+    n = log.n
+    if n < 8:
+        return out
+    quarter = n // 4
+    for signal, name in DRIFT_SIGNALS:
+        if signal not in log.signals:
+            continue
+        x = np.asarray(log[signal], dtype=float)
+        if signal == "x_m":
+            if "x_h" not in log.signals:
+                continue
+            x = x - np.asarray(log["x_h"], dtype=float)
+        size = np.abs(x).reshape(n, -1).max(axis=1)
+        out[name] = [float(size[:quarter].max()), float(size[-quarter:].max())]
+    return out

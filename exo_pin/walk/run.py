@@ -19,7 +19,14 @@ from ..hydraulics import HydraulicParameters
 from ..model import ExoModel
 from ..phases import UNILATERAL_WALKING_SEQUENCE, WALKING_SEQUENCE, phase_by_name
 from ..results import summary_metrics, write_json
-from .metrics import contact_geometry, contact_metrics, feasibility, feasibility_unilateral, walk_metrics
+from .metrics import (
+    contact_geometry,
+    contact_metrics,
+    drift_metrics,
+    feasibility,
+    feasibility_unilateral,
+    walk_metrics,
+)
 from .parameters import PAYLOAD_BODY, WalkParameters, walk_gain_overrides
 from .sizing import hydraulic_power, sizing_metrics
 
@@ -158,6 +165,7 @@ def run_walk(
     log.signals["joint_power"] = log["tau"] * log["v"][:, 3:]
     transitions = tuple(supervisor.transitions)
     metrics = {**base, **walk_metrics(log, transitions, feas, human)}
+    metrics["controller_drift"] = drift_metrics(log)
     metrics["wall_time_s"] = wall
     metrics["desired_jumps_rad"] = [[name, round(j, 9)] for name, j in controller.high.filter.jumps]
     metrics["contact_model"] = p.contact
