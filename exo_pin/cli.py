@@ -5,7 +5,7 @@
     exo-pin run SCENARIO [--controller NAME] [--set KEY=VALUE ...] [--urdf FILE] [--out DIR]
     exo-pin reproduce [--out DIR] [--quick] [--jobs N] [--urdf FILE]
     exo-pin sweep SPEC.toml [--backend local|dask] [--workers N] [--urdf FILE] [--out DIR]
-    exo-pin walk [--steps N] [--out DIR] [--html FILE] [--viz] [--speed X] [--urdf FILE]
+    exo-pin walk [--steps N] [--walk-speed M_PER_S] [--out DIR] [--html FILE] [--viz] [--speed X] [--urdf FILE]
     exo-pin view LOG.npz [--html OUT.html]     (also: python -m exo_pin.viz LOG.npz ...)
 
 Exit codes: 0 done, 2 bad input (one-line message ``exo-pin: error: ...``, no traceback),
@@ -171,26 +171,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_walk(args: argparse.Namespace) -> int:
-    from .walk import WalkParameters
+    from .cli_walk import walk_parameters
 
-    params = WalkParameters(
-        contact=args.contact,
-        mu=args.friction,
-        wearer_mass=args.wearer_mass,
-        payload_mass=args.payload,
-        payload_known=not args.payload_unknown,
-        log_rate=args.log_rate,
-    ).with_steps(args.steps)
-    if args.step_length is not None or args.cadence is not None:
-        from dataclasses import replace
-
-        pattern = params.pattern
-        if args.step_length is not None:
-            pattern = replace(pattern, step_length=args.step_length)
-        if args.cadence is not None:
-            pattern = replace(pattern, cadence=args.cadence)
-        params = replace(params, pattern=pattern)
-    cli_guard.check_walk_options(args.steps, args.cadence, params.pattern, params.dt)
+    params = walk_parameters(args)
     out = cli_guard.check_output_folder(args.out, Path("out") / "walk")
     html = cli_guard.check_output_file(args.html, "--html")
     exo, hydraulics = cli_guard.walk_models(args)
@@ -344,10 +327,6 @@ def _add_view_arguments(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(func=_cmd_view, prog=parser.prog)
 
 
-#: ``exo-pin walk --contact``'s default (exo_pin.walk.CONTACT_MODELS).
-WALK_CONTACT_DEFAULT = "unilateral"
-
-
 def _echo(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -454,12 +433,14 @@ def build_parser() -> argparse.ArgumentParser:
     swp = command(
         "sweep",
         _cmd_sweep,
-        "run a parameter sweep of a scenario (grid or random) on a process pool or dask",
+        "run a parameter sweep of a scenario or of the walk (grid or random) on a process pool or dask",
         "Run every (parameter values, controller) of a sweep spec (TOML: scenario, controllers, "
-        "mode = grid|random, [parameters] of dotted scenario keys; see exo_pin.sweep). Writes DIR/results.csv "
+        'mode = grid|random, [parameters] of dotted scenario keys; or task = "walk" and the walk\'s keys, '
+        "speed_m_per_s, payload_kg, wearer_mass_kg, mu, ...; see exo_pin.sweep). Writes DIR/results.csv "
         "(one row per run, updated after every run), DIR/sweep.json and DIR/summary.png; re-running skips "
         "the runs already in DIR/results.csv.",
-        "Example: exo-pin sweep sweeps/example.toml --workers 2 --out out/sweep-example",
+        "Examples: exo-pin sweep sweeps/example.toml --workers 2 --out out/sweep-example;  "
+        "exo-pin sweep sweeps/walk_speed_payload.toml",
     )
     swp.add_argument("spec", metavar="SPEC.toml", help="the sweep spec")
     swp.add_argument(
@@ -489,48 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
         "interaction force, joint angles).",
         "Example: exo-pin walk --steps 6 --out out/walk --html out/walk/walk.html",
     )
-    wlk.add_argument(
-        "--steps", type=cli_guard.positive_int, default=6, metavar="N", help="number of steps (default 6)"
-    )
-    cli_guard.number_option(
-        wlk, "--step-length", cli_guard.positive_float, None, "M", "step length [m] (default 0.35)"
-    )
-    cli_guard.number_option(
-        wlk, "--cadence", cli_guard.cadence_option, None, "SPM", "steps per minute, at most 240 (default 55)"
-    )
-    wlk.add_argument(
-        "--contact",
-        choices=("unilateral", "phase"),
-        default=WALK_CONTACT_DEFAULT,
-        help="ground contact: 'unilateral' (heel and toe points that lift, tip and slide) or 'phase' "
-        f"(the paper's phase-locked feet) (default {WALK_CONTACT_DEFAULT})",
-    )
-    cli_guard.number_option(
-        wlk,
-        "--friction",
-        cli_guard.positive_float,
-        0.8,
-        "MU",
-        "Coulomb friction coefficient of the ground (default 0.8)",
-    )
-    cli_guard.add_walk_load_options(wlk)
-    wlk.add_argument(
-        "--html", metavar="FILE", default=None, help="also export the walk as a self-contained HTML page"
-    )
-    cli_guard.number_option(
-        wlk,
-        "--speed",
-        cli_guard.positive_float,
-        1.0,
-        "X",
-        "playback speed of --viz and --html (default 1: real time; 0.5: half as fast)",
-    )
-    wlk.add_argument(
-        "--viz",
-        action="store_true",
-        help="then show the walk in a live meshcat viewer: prints its URL, plays once a browser "
-        "connects and again on each reload; Ctrl-C or SIGTERM stops",
-    )
+    from .cli_walk import add_walk_arguments
+
+    add_walk_arguments(wlk)
     cli_guard.add_urdf_option(wlk)
     _add_output_options(wlk, "out/walk")
 

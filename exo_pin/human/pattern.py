@@ -4,6 +4,7 @@ builds the motion from it."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,7 +13,12 @@ from .. import _validate
 from ..exceptions import ParameterError
 from .reference import finite_number
 
-__all__ = ["WalkingPattern"]
+__all__ = ["WALK_RATIO", "WalkingPattern"]
+
+#: The walk ratio of :meth:`WalkingPattern.at_speed`: step length over cadence
+#: [m/(steps/min)]. Healthy adults keep it roughly constant across speeds (Sekiya & Nagasaki
+#: 1998: about 0.0065); 0.006 makes 1.0 m/s exactly 100 steps/min x 0.6 m.
+WALK_RATIO = 0.006
 
 
 @dataclass(frozen=True)
@@ -113,6 +119,29 @@ class WalkingPattern:
         if x < 0.0:
             raise ParameterError(f"WalkingPattern.start_ramp: expected a time >= 0 [s], got {x!r}")
         object.__setattr__(self, "start_ramp", x)
+
+    @classmethod
+    def at_speed(cls, speed: float, walk_ratio: float = WALK_RATIO, **fields) -> WalkingPattern:
+        """The pattern that walks at ``speed`` [m/s] with a constant walk ratio
+        ``walk_ratio`` = step_length / cadence [m/(steps/min)] (default :data:`WALK_RATIO`):
+        ``step_length = sqrt(60 walk_ratio speed)`` [m], ``cadence = 60 speed / step_length``
+        [steps/min], so ``speed = step_length cadence / 60``. 1.0 m/s gives 100 steps/min x
+        0.6 m, 0.32 m/s about 56.6 steps/min x 0.34 m. ``fields``: the other attributes
+        (``steps``, ``start_ramp``, ...); not ``step_length`` or ``cadence``.
+
+        Raises:
+            ParameterError: a speed or walk ratio that is not a positive finite number, or
+                ``step_length`` / ``cadence`` in ``fields``.
+        """
+        v = _validate.positive("WalkingPattern.at_speed: speed", speed)
+        ratio = _validate.positive("WalkingPattern.at_speed: walk_ratio", walk_ratio)
+        for name in ("step_length", "cadence"):
+            if name in fields:
+                raise ParameterError(
+                    f"WalkingPattern.at_speed: {name} follows from the speed; do not give it"
+                )
+        step_length = math.sqrt(60.0 * ratio * v)
+        return cls(step_length=step_length, cadence=60.0 * v / step_length, **fields)
 
     def clock(self, t):
         """The gait's clock s(t) [s] at times t [s] (array): t itself without a start ramp;

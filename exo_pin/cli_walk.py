@@ -1,0 +1,165 @@
+"""``exo-pin walk``'s options: the arguments of the sub-command (:func:`add_walk_arguments`) and
+the :class:`~exo_pin.walk.WalkParameters` they give (:func:`walk_parameters`), checked before
+anything is built.
+
+The pace is either ``--cadence`` / ``--step-length`` (each defaulting to
+:class:`~exo_pin.human.WalkingPattern`'s) or ``--walk-speed M_PER_S``, turned into both by a
+constant walk ratio (:meth:`~exo_pin.human.WalkingPattern.at_speed`, ``--walk-ratio``); giving
+both ways is a one-line error. (``--speed`` is the playback speed of ``--viz`` and ``--html``,
+as in ``exo-pin view``.)
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+from . import cli_guard
+from .exceptions import ParameterError
+
+if TYPE_CHECKING:  # the walk's modules are imported when a walk is built, not for --help
+    from .human import WalkingPattern
+    from .walk import WalkParameters
+
+__all__ = [
+    "WALK_CONTACTS",
+    "WALK_CONTACT_DEFAULT",
+    "WALK_RATIO_DEFAULT",
+    "add_walk_arguments",
+    "walk_parameters",
+]
+
+#: ``exo-pin walk --contact``'s choices and default (:data:`exo_pin.walk.CONTACT_MODELS`).
+WALK_CONTACTS = ("unilateral", "phase")
+WALK_CONTACT_DEFAULT = "unilateral"
+#: ``--walk-ratio``'s default, :data:`exo_pin.human.pattern.WALK_RATIO` (a test holds them equal).
+WALK_RATIO_DEFAULT = 0.006
+
+
+def add_walk_arguments(parser: argparse.ArgumentParser) -> None:
+    """The walk's own options (``--urdf``, ``--out`` and ``--no-progress`` are the command line's)."""
+    parser.add_argument(
+        "--steps", type=cli_guard.positive_int, default=6, metavar="N", help="number of steps (default 6)"
+    )
+    cli_guard.number_option(
+        parser, "--step-length", cli_guard.positive_float, None, "M", "step length [m] (default 0.35)"
+    )
+    cli_guard.number_option(
+        parser,
+        "--cadence",
+        cli_guard.cadence_option,
+        None,
+        "SPM",
+        "steps per minute, at most 240 (default 55)",
+    )
+    cli_guard.number_option(
+        parser,
+        "--walk-speed",
+        cli_guard.positive_float,
+        None,
+        "M_PER_S",
+        "walking speed [m/s] instead of --cadence and --step-length: step length sqrt(60 r v), cadence "
+        f"60 v / step length with the walk ratio r (--walk-ratio, default {WALK_RATIO_DEFAULT:g} m per step/min; "
+        "1 m/s: 100 steps/min x 0.6 m)",
+    )
+    cli_guard.number_option(
+        parser,
+        "--walk-ratio",
+        cli_guard.positive_float,
+        None,
+        "M_PER_SPM",
+        f"with --walk-speed: step length over cadence [m/(steps/min)] (default {WALK_RATIO_DEFAULT:g})",
+    )
+    parser.add_argument(
+        "--contact",
+        choices=WALK_CONTACTS,
+        default=WALK_CONTACT_DEFAULT,
+        help="ground contact: 'unilateral' (heel and toe points that lift, tip and slide) or 'phase' "
+        f"(the paper's phase-locked feet) (default {WALK_CONTACT_DEFAULT})",
+    )
+    cli_guard.number_option(
+        parser,
+        "--friction",
+        cli_guard.positive_float,
+        0.8,
+        "MU",
+        "Coulomb friction coefficient of the ground (default 0.8)",
+    )
+    cli_guard.add_walk_load_options(parser)
+    parser.add_argument(
+        "--html", metavar="FILE", default=None, help="also export the walk as a self-contained HTML page"
+    )
+    cli_guard.number_option(
+        parser,
+        "--speed",
+        cli_guard.positive_float,
+        1.0,
+        "X",
+        "playback speed of --viz and --html (default 1: real time; 0.5: half as fast); the walking speed "
+        "is --walk-speed",
+    )
+    parser.add_argument(
+        "--viz",
+        action="store_true",
+        help="then show the walk in a live meshcat viewer: prints its URL, plays once a browser "
+        "connects and again on each reload; Ctrl-C or SIGTERM stops",
+    )
+
+
+def _pattern(args: argparse.Namespace) -> WalkingPattern:
+    """The wearer's pattern of the pace options (``--walk-speed`` or ``--cadence``/``--step-length``)."""
+    from .human import WalkingPattern
+
+    speed, ratio = args.walk_speed, args.walk_ratio
+    if speed is not None:
+        given = [
+            f"--{n} {v:g}"
+            for n, v in (("cadence", args.cadence), ("step-length", args.step_length))
+            if v is not None
+        ]
+        if given:
+            raise ParameterError(
+                f"--walk-speed {speed:g} and {' '.join(given)}: give either the walking speed or the cadence "
+                "and step length, not both"
+            )
+        pattern = WalkingPattern.at_speed(
+            speed, WALK_RATIO_DEFAULT if ratio is None else ratio, steps=args.steps
+        )
+        if pattern.cadence > cli_guard.MAX_CADENCE:
+            raise ParameterError(
+                f"--walk-speed {speed:g}: a cadence of {pattern.cadence:.4g} steps/min, above "
+                f"{cli_guard.MAX_CADENCE:g}"
+            )
+        return pattern
+    if ratio is not None:
+        raise ParameterError(f"--walk-ratio {ratio:g}: only used with --walk-speed")
+    pattern = WalkingPattern(steps=args.steps)
+    if args.step_length is not None:
+        pattern = replace(pattern, step_length=args.step_length)
+    if args.cadence is not None:
+        pattern = replace(pattern, cadence=args.cadence)
+    return pattern
+
+
+def walk_parameters(args: argparse.Namespace) -> WalkParameters:
+    """The walk of ``exo-pin walk``'s options, within the resource limits.
+
+    Raises:
+        ParameterError: ``--walk-speed`` with ``--cadence`` or ``--step-length``, ``--walk-ratio``
+            without ``--walk-speed``, a walk beyond the limits; one line naming the options.
+    """
+    from .walk import WalkParameters
+
+    params = WalkParameters(
+        pattern=_pattern(args),
+        contact=args.contact,
+        mu=args.friction,
+        wearer_mass=args.wearer_mass,
+        payload_mass=args.payload,
+        payload_known=not args.payload_unknown,
+        log_rate=args.log_rate,
+    )
+    cadence = args.cadence if args.walk_speed is None else params.pattern.cadence
+    cli_guard.check_walk_options(args.steps, cadence, params.pattern, params.dt)
+    return params
