@@ -365,16 +365,20 @@ def sweep_summary_figure(spec, runs: Sequence, rows: Mapping[str, Mapping[str, s
     """A sweep's summary (``DIR/summary.png`` of ``exo-pin sweep``): the main metric
     (:func:`exo_pin.sweep.main_metric`, [N] or [rad]) against the first swept parameter, one
     line per controller (and per combination of the other parameters, grid mode); failed runs
-    as black crosses on the x axis.
+    as black crosses on the x axis. A walk sweep's is :func:`exo_pin.sweep.walk_figure.walk_sweep_figure`.
 
     Args:
         spec: the :class:`~exo_pin.sweep.SweepSpec`.
         runs: its :class:`~exo_pin.sweep.SweepRun` s. rows: run id -> results.csv row (strings);
             runs without a row are left out.
     """
+    if spec.scenario is None:  # a walk sweep: two metrics, failed walks with where they stopped
+        from .sweep.walk_figure import walk_sweep_figure
+
+        return walk_sweep_figure(spec, runs, rows)
     from .sweep import csv_cell, main_metric
 
-    metric = main_metric(spec.scenario.task)
+    metric = main_metric(spec.task)
     first = next(iter(spec.parameters))
     others = [k for k in spec.parameters if k != first]
     xs_all = [r.params[first] for r in runs]

@@ -1,5 +1,5 @@
-"""Parameter sweeps over a scenario (``exo-pin sweep SPEC.toml``), on a local process pool or
-on a dask cluster.
+"""Parameter sweeps over a scenario or over the walk (``exo-pin sweep SPEC.toml``), on a local
+process pool or on a dask cluster.
 
 A sweep spec is a TOML file::
 
@@ -57,11 +57,27 @@ runs the others, ``lost`` ones included (a run whose worker process died on ever
 :mod:`~exo_pin.sweep.runner`). An edited scenario, URDF, hydraulics.toml or code gives new ids,
 so a resumed sweep simulates them again (the old rows stay in the file, untouched).
 
+A walk sweep has ``task = "walk"`` instead of ``scenario``; its ``[fixed]`` and
+``[parameters]`` keys are ``exo-pin walk``'s (``speed_m_per_s``, ``payload_kg``,
+``wearer_mass_kg``, ``mu``, ``steps``, ``cadence``, ``step_length``, ``payload_known``,
+``contact``, ``log_rate``, ...; :mod:`~exo_pin.sweep.walk` has the table), validated the same
+way, with the walk's sizing metrics as its results.csv columns and a summary figure of the
+back force and the hydraulic power (:mod:`~exo_pin.sweep.walk_figure`)::
+
+    task = "walk"
+    [fixed]
+    steps = 4
+    wearer_mass_kg = 75.0
+    [parameters]
+    speed_m_per_s = [0.3, 0.6, 1.0]    # cadence and step length by a constant walk ratio
+    payload_kg = [0.0, 20.0]
+
 The package: :mod:`~exo_pin.sweep.spec` (the spec and its validation),
 :mod:`~exo_pin.sweep.plan` (the runs and their ids), :mod:`~exo_pin.sweep.rows` (results.csv's
 rows, what a worker runs), :mod:`~exo_pin.sweep.runner` (the process-pool runner that
 ``exo-pin reproduce`` uses too, with :mod:`~exo_pin.sweep.dask_runner`, its dask backend) and
-:mod:`~exo_pin.sweep.run` (:func:`run_sweep`).
+:mod:`~exo_pin.sweep.run` (:func:`run_sweep`); :mod:`~exo_pin.sweep.walk` and
+:mod:`~exo_pin.sweep.walk_figure` (walk sweeps).
 """
 
 from __future__ import annotations

@@ -16,19 +16,27 @@ from .. import limits, provenance
 from ..exceptions import SweepError
 from ..scenarios import Scenario, ScenarioError, scenario_from_dict
 from .spec import SweepSpec
+from .walk import WalkPoint, walk_error_key, walk_model_files, walk_point, walk_run_id
 
 __all__ = ["SweepRun", "count_runs", "plan_runs", "run_id"]
 
 
 @dataclass(frozen=True)
 class SweepRun:
-    """One run of a sweep: its id, controller, swept values and the scenario they give."""
+    """One run of a sweep: its id, controller, swept values and the scenario they give (a
+    walk sweep: ``scenario`` None and ``walk`` the :class:`~exo_pin.sweep.walk.WalkPoint`)."""
 
     run_id: str
     controller: str
     params: dict[str, Any]
-    scenario: Scenario
+    scenario: Scenario | None
     index: int = 0
+    walk: WalkPoint | None = None
+
+    @property
+    def task(self) -> str:
+        """``"walk"`` or the scenario's task."""
+        return "walk" if self.scenario is None else self.scenario.task
 
 
 def run_id(
@@ -136,8 +144,10 @@ def plan_runs(
             the scenario rejects, naming the spec file, the key and the values.
     """
     _check_count(spec, max_runs)
-    models = provenance.model_files_digest() if models is None else models
     code = provenance.code_version() if code is None else code
+    if spec.scenario is None:
+        return _plan_walks(spec, models, code)
+    models = provenance.model_files_digest() if models is None else models
     runs: list[SweepRun] = []
     for point in _points(spec):
         values = {**spec.fixed, **point}
@@ -153,7 +163,39 @@ def plan_runs(
         for controller in spec.controllers:
             rid = run_id(scenario, controller, point, models=models, code=code)
             runs.append(SweepRun(rid, controller, dict(point), scenario, len(runs)))
+    return _distinct(spec, runs)
+
+
+def _distinct(spec: SweepSpec, runs: list[SweepRun]) -> list[SweepRun]:
     ids = [r.run_id for r in runs]
     if len(set(ids)) != len(ids):  # random draws that coincide (impossible for floats in practice)
         raise SweepError(spec.path, "parameters", "two runs have the same values; use distinct values")
     return runs
+
+
+def _plan_walks(spec: SweepSpec, models: Mapping[str, str] | None, code: str) -> list[SweepRun]:
+    """The runs of a walk sweep (:mod:`exo_pin.sweep.walk`), each point's walk built up front;
+    the model files hashed once per distinct pair."""
+    from ..exceptions import ParameterError
+
+    digests: dict[tuple, Mapping[str, str]] = {}
+    runs: list[SweepRun] = []
+    for point in _points(spec):
+        values = {**spec.fixed, **point}
+        shown = ", ".join(f"{k}={v!r}" for k, v in point.items())
+        for controller in spec.controllers:
+            try:
+                walk = walk_point(values, controller)
+            except ParameterError as err:
+                key = walk_error_key(str(err), values)
+                where = (
+                    "parameters" if key is None else f"{'fixed' if key in spec.fixed else 'parameters'}.{key}"
+                )
+                raise SweepError(spec.path, where, f"at {shown}: {err}") from None
+            files = tuple(sorted((k, str(v)) for k, v in walk_model_files(walk).items()))
+            if models is None and files not in digests:
+                digests[files] = provenance.model_files_digest(dict(files))
+            digest = models if models is not None else digests[files]
+            rid = walk_run_id(walk, controller, point, models=digest, code=code)
+            runs.append(SweepRun(rid, controller, dict(point), None, len(runs), walk))
+    return _distinct(spec, runs)

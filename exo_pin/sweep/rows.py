@@ -22,6 +22,7 @@ from ..experiments import RunRecord, RunTask, run_task
 from ..io import atomic_write_text
 from ..metrics import INTERACTION_PHASE_FRAMES
 from .plan import SweepRun
+from .walk import WALK_MAIN_METRICS, WALK_METRIC_COLUMNS, execute_walk, flatten_walk_metrics
 
 __all__ = [
     "BASE_COLUMNS",
@@ -60,7 +61,10 @@ TIMING_COLUMNS: tuple[str, ...] = ("wall_time_s", "setup_time_s", "worker")
 
 
 def metric_columns(task: str, phase: str) -> list[str]:
-    """The flattened metric columns of a task: the summary scalars, then per component."""
+    """The flattened metric columns of a task: the summary scalars, then per component (a
+    walk, ``task`` ``"walk"``: :data:`~exo_pin.sweep.walk.WALK_METRIC_COLUMNS`)."""
+    if task == "walk":
+        return list(WALK_METRIC_COLUMNS)
     if task == "tracking":
         cols = ["tracking_rms_mean_rad", "tracking_max_rad", "u_rms_mean_V"]
         for name in ("tracking_rms_rad", "tracking_max_rad", "u_rms_V"):
@@ -75,7 +79,10 @@ def metric_columns(task: str, phase: str) -> list[str]:
 
 
 def main_metric(task: str) -> str:
-    """The column the summary figure shows: mean translational force RMS, or mean tracking RMS."""
+    """The column the summary figure shows: mean translational force RMS, mean tracking RMS, or
+    for a walk the back force RMS."""
+    if task == "walk":
+        return WALK_MAIN_METRICS[0]
     return "tracking_rms_mean_rad" if task == "tracking" else "force_rms_mean_N"
 
 
@@ -85,7 +92,10 @@ def _nanfn(fn, values: Sequence[float]) -> float:
 
 
 def flatten_metrics(task: str, metrics: Mapping[str, Any]) -> dict[str, float]:
-    """One run's metrics (:func:`exo_pin.metrics.run_metrics`) as the scalar columns."""
+    """One run's metrics (:func:`exo_pin.metrics.run_metrics`, or a walk's metrics.json) as the
+    scalar columns."""
+    if task == "walk":
+        return flatten_walk_metrics(metrics)
     out: dict[str, float] = {}
     if task == "tracking":
         for name in ("tracking_rms_rad", "tracking_max_rad", "u_rms_V"):
@@ -136,7 +146,22 @@ def _row(run: SweepRun, rec: RunRecord, **extra: Any) -> dict[str, str]:
         wall_time_s=rec.wall_time_s,
         **extra,
     )
-    row.update(flatten_metrics(run.scenario.task, rec.metrics))
+    row.update(flatten_metrics(run.task, rec.metrics))
+    return {k: csv_cell(v) for k, v in row.items()}
+
+
+def _walk_row(run: SweepRun, outcome: Mapping[str, Any], **extra: Any) -> dict[str, str]:
+    """The CSV row of a walk's outcome (:func:`~exo_pin.sweep.walk.execute_walk`)."""
+    row: dict[str, Any] = {"run_id": run.run_id, "controller": run.controller, **run.params}
+    row.update(
+        status="failed" if outcome["error"] else "ok",
+        error=outcome["error"] or "",
+        failed_at_s=outcome["failed_at_s"],
+        simulated_s=outcome["simulated_s"],
+        wall_time_s=outcome["wall_time_s"],
+        **extra,
+    )
+    row.update(flatten_walk_metrics(outcome["metrics"]))
     return {k: csv_cell(v) for k, v in row.items()}
 
 
@@ -147,6 +172,9 @@ def _worker_name() -> str:
 def execute_run(run: SweepRun) -> dict[str, str]:
     """Simulate one run and return its CSV row; never raises for the run's own failure (it is
     a row with status ``failed`` and the error)."""
+    if run.walk is not None:
+        outcome = execute_walk(run.walk)
+        return _walk_row(run, outcome, setup_time_s=outcome["setup_time_s"], worker=_worker_name())
     rec = run_task(RunTask(run.scenario, run.controller))
     return _row(run, rec, setup_time_s=rec.setup_time_s, worker=_worker_name())
 
@@ -155,7 +183,17 @@ def lost_run_row(run: SweepRun, message: str) -> dict[str, str]:
     """The row of a run that could not be run (its worker died on every retry, or the worker
     could not take it): status ``lost``, ``message`` as the error. A resumed sweep runs a
     ``lost`` row again (a ``failed`` one, a simulation's own failure, it keeps)."""
-    row = _row(run, RunRecord.failure(run.scenario, run.controller, message))
+    if run.walk is not None:
+        outcome = {
+            "error": message,
+            "failed_at_s": 0.0,
+            "simulated_s": 0.0,
+            "wall_time_s": 0.0,
+            "metrics": {},
+        }
+        row = _walk_row(run, outcome)
+    else:
+        row = _row(run, RunRecord.failure(run.scenario, run.controller, message))
     row["status"] = "lost"
     return row
 

@@ -87,7 +87,7 @@ def _summary(
     spec: SweepSpec, runs, rows, ran, skipped, wall, backend, workers, state, scheduler=None
 ) -> dict[str, Any]:
     statuses = [rows.get(r.run_id, {}).get("status", "") for r in runs]
-    metric = main_metric(spec.scenario.task)
+    metric = main_metric(spec.task)
     ok = [(r, rows[r.run_id]) for r in runs if rows.get(r.run_id, {}).get("status") == "ok"]
     best = None
     scored = [(float(row[metric]), r) for r, row in ok if row.get(metric)]
@@ -127,11 +127,11 @@ def _write_json(path: Path, spec: SweepSpec, summary: dict[str, Any]) -> Path:
 
     doc = {
         "spec": spec.to_json(),
-        "scenario": spec.scenario.summary(),
+        **({"scenario": spec.scenario.summary()} if spec.scenario is not None else {}),
         "summary": summary,
         "columns": {
             "parameters": list(spec.parameters),
-            "metrics": metric_columns(spec.scenario.task, spec.scenario.phase),
+            "metrics": metric_columns(spec.task, spec.phase),
         },
         "exo_pin_version": __version__,
         "identity": {  # what the run ids hash besides each run's scenario (exo_pin.provenance)
@@ -224,12 +224,11 @@ def _run_locked(
             foreign.append(row)
     skipped = [r.run_id for r in runs if r.run_id in rows]
     todo = [r for r in runs if r.run_id not in rows]
-    columns = [
-        *BASE_COLUMNS,
-        *spec.parameters,
-        *STATUS_COLUMNS,
-        *metric_columns(spec.scenario.task, spec.scenario.phase),
-    ]
+    columns = list(  # a swept key that is a metric too (a walk's payload_kg) is one column
+        dict.fromkeys(
+            [*BASE_COLUMNS, *spec.parameters, *STATUS_COLUMNS, *metric_columns(spec.task, spec.phase)]
+        )
+    )
     columns += [c for c in old_header if c not in columns]
     order = {r.run_id: r.index for r in runs}
     ran: list[str] = []

@@ -25,6 +25,7 @@ from ..scenarios import (
     find_scenario,
     load_scenario,
 )
+from .walk import WALK_CONTROLLERS, WALK_KEYS, check_walk_keys, check_walk_value
 
 __all__ = ["SUPPORTED_KEYS", "RandomRange", "SweepSpec", "load_sweep"]
 
@@ -39,7 +40,7 @@ SUPPORTED_KEYS: dict[str, str] = {
         if f"{t}.{k}" not in _EXCLUDED
     },
 }
-_SPEC_KEYS = ("scenario", "controllers", "mode", "samples", "seed", "fixed", "parameters")
+_SPEC_KEYS = ("scenario", "task", "controllers", "mode", "samples", "seed", "fixed", "parameters")
 _MODES = ("grid", "random")
 _MIN_LOG_EVERY = 10  # keep the workers' logs small
 
@@ -58,15 +59,18 @@ class SweepSpec:
     """A validated sweep spec (the layout is in :mod:`exo_pin.sweep`).
 
     Attributes:
-        path: the spec file. scenario: the base scenario (before fixed and swept values).
+        path: the spec file. scenario: the base scenario (before fixed and swept values);
+            None in a walk sweep.
         controllers: the controllers to run at every point.
         mode: "grid" or "random". samples, seed: random mode only (None in grid mode).
         fixed: dotted key -> value set in every run.
         parameters: dotted key -> list of values (grid) or :class:`RandomRange` (random).
+
+    A walk sweep (``task = "walk"``, :mod:`exo_pin.sweep.walk`) has no scenario.
     """
 
     path: Path
-    scenario: Scenario
+    scenario: Scenario | None
     controllers: tuple[str, ...]
     mode: str
     samples: int | None
@@ -74,15 +78,33 @@ class SweepSpec:
     fixed: dict[str, Any]
     parameters: dict[str, Any]
 
+    @property
+    def task(self) -> str:
+        """What each run is: ``"walk"``, or the scenario's task (``"tracking"``, ``"interaction"``)."""
+        return "walk" if self.scenario is None else self.scenario.task
+
+    @property
+    def phase(self) -> str:
+        """The scenario's phase ("" for a walk: it goes through all of them)."""
+        return "" if self.scenario is None else self.scenario.phase
+
+    @property
+    def name(self) -> str:
+        """What is swept: the scenario's name, or ``"walk"``."""
+        return "walk" if self.scenario is None else self.scenario.name
+
     def to_json(self) -> dict[str, Any]:
         params = {
             k: dataclasses.asdict(v) if isinstance(v, RandomRange) else list(v)
             for k, v in self.parameters.items()
         }
+        base: dict[str, Any] = {"task": "walk"}
+        if self.scenario is not None:
+            source = self.scenario.source
+            base = {"scenario": self.scenario.name, "scenario_source": str(source) if source else None}
         return {
             "path": str(self.path),
-            "scenario": self.scenario.name,
-            "scenario_source": str(self.scenario.source) if self.scenario.source else None,
+            **base,
             "controllers": list(self.controllers),
             "mode": self.mode,
             "samples": self.samples,
@@ -105,14 +127,14 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _check_key(path: Path, section: str, key: str) -> str:
-    if key not in SUPPORTED_KEYS:
+def _check_key(path: Path, section: str, key: str, keys: Mapping[str, str] = SUPPORTED_KEYS) -> str:
+    if key not in keys:
         raise SweepError(
             path,
             f"{section}.{key}",
-            f"unknown or unsupported key; expected one of: {', '.join(SUPPORTED_KEYS)}",
+            f"unknown or unsupported key; expected one of: {', '.join(keys)}",
         )
-    return SUPPORTED_KEYS[key]
+    return keys[key]
 
 
 def _check_value(path: Path, where: str, key: str, kind: str, value: Any) -> Any:
@@ -174,10 +196,11 @@ def _resolve_scenario(path: Path, text: str) -> Path:
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
-    """Read and validate a sweep spec (:mod:`exo_pin.sweep` has the layout).
+    """Read and validate a sweep spec (:mod:`exo_pin.sweep` has the layout; a walk sweep's
+    keys are in :mod:`exo_pin.sweep.walk`).
 
     Only the spec itself is checked here; :func:`plan_runs` builds (and so validates) every
-    run's scenario.
+    run's scenario or walk.
 
     Raises:
         FileMissingError: no such file. NotAFileError: a folder.
@@ -188,20 +211,41 @@ def load_sweep(path: str | Path) -> SweepSpec:
     for key in doc:
         if key not in _SPEC_KEYS:
             raise SweepError(path, key, f"unknown key; expected one of: {', '.join(_SPEC_KEYS)}")
-    if "scenario" not in doc:
-        raise SweepError(path, "scenario", "missing key; expected a scenario name or a .toml path")
-    if not isinstance(doc["scenario"], str) or not doc["scenario"].strip():
-        raise SweepError(path, "scenario", expected="a scenario name or path", value=doc["scenario"])
-    scen_path = _resolve_scenario(path, doc["scenario"])
-    try:
-        scenario = load_scenario(scen_path)
-    except ExoPinError as err:
-        raise SweepError(path, "scenario", str(err)) from None
+    scenario: Scenario | None = None
+    if "task" in doc:
+        if doc["task"] != "walk":
+            raise SweepError(
+                path,
+                "task",
+                'expected "walk" (a sweep of exo-pin walk), or no task and a scenario',
+                value=doc["task"],
+            )
+        if "scenario" in doc:
+            raise SweepError(path, "scenario", 'not used with task = "walk"; give one of them')
+        keys, allowed, what = WALK_KEYS, WALK_CONTROLLERS, "task 'walk'"
+    else:
+        if "scenario" not in doc:
+            raise SweepError(
+                path, "scenario", 'missing key; expected a scenario name or a .toml path (or task = "walk")'
+            )
+        if not isinstance(doc["scenario"], str) or not doc["scenario"].strip():
+            raise SweepError(path, "scenario", expected="a scenario name or path", value=doc["scenario"])
+        scen_path = _resolve_scenario(path, doc["scenario"])
+        try:
+            scenario = load_scenario(scen_path)
+        except ExoPinError as err:
+            raise SweepError(path, "scenario", str(err)) from None
+        keys, allowed, what = SUPPORTED_KEYS, TASK_CONTROLLERS[scenario.task], f"task {scenario.task!r}"
 
-    controllers = doc.get("controllers", list(scenario.controllers))
+    def check(where: str, key: str, kind: str, value: Any) -> Any:
+        if scenario is None:
+            return check_walk_value(path, where, key, value)
+        return _check_value(path, where, key, kind, value)
+
+    default = list(scenario.controllers) if scenario is not None else [WALK_CONTROLLERS[0]]
+    controllers = doc.get("controllers", default)
     if isinstance(controllers, str):
         controllers = [controllers]
-    allowed = TASK_CONTROLLERS[scenario.task]
     if (
         not isinstance(controllers, list)
         or not controllers
@@ -210,7 +254,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise SweepError(path, "controllers", expected="a non-empty list of names", value=controllers)
     for c in controllers:
         if c not in allowed:
-            expected = f"names for task {scenario.task!r}, each one of {', '.join(allowed)}"
+            expected = f"names for {what}, each one of {', '.join(allowed)}"
             raise SweepError(path, "controllers", f"expected {expected}, got {c!r}")
     if len(set(controllers)) != len(controllers):
         raise SweepError(path, "controllers", f"expected distinct names, got {controllers!r}")
@@ -238,8 +282,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
     if not isinstance(raw_fixed, dict):
         raise SweepError(path, "fixed", expected="a table of dotted keys", value=raw_fixed)
     for key, value in _flatten(raw_fixed).items():
-        kind = _check_key(path, "fixed", key)
-        fixed[key] = _check_value(path, f"fixed.{key}", key, kind, value)
+        kind = _check_key(path, "fixed", key, keys)
+        fixed[key] = check(f"fixed.{key}", key, kind, value)
 
     raw = doc.get("parameters")
     if raw is None:
@@ -248,7 +292,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise SweepError(path, "parameters", expected="a non-empty table of dotted keys", value=raw)
     parameters: dict[str, Any] = {}
     for key, value in _flatten(raw).items():
-        kind = _check_key(path, "parameters", key)
+        kind = _check_key(path, "parameters", key, keys)
         where = f"parameters.{key}"
         if key in fixed:
             raise SweepError(path, where, "also in [fixed]; give it in one place")
@@ -259,7 +303,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
                 raise SweepError(
                     path, where, "expected a non-empty list of values (grid mode), got an empty list"
                 )
-            vals = [_check_value(path, where, key, kind, v) for v in value]
+            vals = [check(where, key, kind, v) for v in value]
             if len({json.dumps(v) for v in vals}) != len(vals):
                 raise SweepError(path, where, f"expected distinct values, got {value!r}")
             parameters[key] = vals
@@ -268,4 +312,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
                 expected = "{low = .., high = .., log = false} (random mode)"
                 raise SweepError(path, where, expected=expected, value=value)
             parameters[key] = _check_range(path, where, kind, value)
+            if scenario is None:  # the walk's bounds hold at both ends
+                for end in ("low", "high"):
+                    check(f"{where}.{end}", key, kind, getattr(parameters[key], end))
+    if scenario is None:
+        check_walk_keys(path, fixed, parameters)
     return SweepSpec(path, scenario, tuple(controllers), mode, samples, seed, fixed, parameters)
