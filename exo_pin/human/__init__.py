@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from .gait import GAIT_JOINTS, GaitReference, foot_angle_from_gait_angles, joints_from_gait_angles
 from .motion import DEFAULT_STANCE_TARGETS, GridMotion, HumanKnots, HumanMotion, HumanSample
-from .pattern import WalkingPattern
+from .pattern import WALK_RATIO, WalkingPattern
 from .reference import PAPER_SINUSOIDS, JointReference, JointTrajectory, SinusoidReference, paper_reference
 from .walking import (
     FLAT_FOOT,
@@ -41,6 +41,7 @@ __all__ = [
     "PAPER_SINUSOIDS",
     "SWING",
     "TOE",
+    "WALK_RATIO",
     "GaitReference",
     "GridMotion",
     "HumanKnots",
