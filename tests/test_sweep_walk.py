@@ -361,3 +361,21 @@ def test_walk_figure_marks_failed_runs_with_where_they_stopped(tmp_path):
         labels = ax.get_legend_handles_labels()[1]
         assert "pack 0 kg" in labels and "pack 20 kg" in labels and "failed" in labels
     assert not math.isnan(axes[1].get_ylim()[0])
+
+
+def test_scenario_sweep_ids_hash_their_own_urdf_contents(tmp_path):
+    """A scenario sweep on your own URDF (``model.urdf``, ``exo-pin sweep --urdf``): an edit of
+    that file gives new ids (before, only its path was hashed); the packaged model's ids stay."""
+    urdf = tmp_path / "exo.urdf"
+    shutil.copy(ROOT / "models" / "urdf" / "exo_sagittal.urdf", urdf)
+    text = f'scenario = "set2_lsp"\n[fixed]\n"model.urdf" = "{urdf}"\n[parameters]\nduration_s = [0.02]\n'
+    path = _write(tmp_path, text)
+    before = S.plan_runs(S.load_sweep(path))
+    packaged = S.plan_runs(
+        S.load_sweep(_write(tmp_path, 'scenario = "set2_lsp"\n[parameters]\nduration_s = [0.02]\n', "p.toml"))
+    )
+    assert [r.run_id for r in packaged] == [S.run_id(r.scenario, r.controller, r.params) for r in packaged]
+    urdf.write_text(urdf.read_text() + "\n<!-- edited -->\n")
+    after = S.plan_runs(S.load_sweep(path))
+    assert len(before) == len(after) == 2
+    assert not {r.run_id for r in before} & {r.run_id for r in after}

@@ -138,7 +138,8 @@ def plan_runs(
         spec: the sweep. max_runs: the most runs allowed (default
             :data:`exo_pin.limits.MAX_SWEEP_RUNS`; never above ``HARD_MAX_SWEEP_RUNS``).
         models, code: the model files' digests and the code version of the ids (default: the
-            packaged model files, this code), see :func:`run_id`.
+            contents of the files each run reads -- its scenario's ``[model]`` files or the
+            walk's, else the packaged ones -- and this code), see :func:`run_id`.
     Raises:
         SweepError: more runs than allowed (counted before anything is planned), or a point
             the scenario rejects, naming the spec file, the key and the values.
@@ -147,7 +148,7 @@ def plan_runs(
     code = provenance.code_version() if code is None else code
     if spec.scenario is None:
         return _plan_walks(spec, models, code)
-    models = provenance.model_files_digest() if models is None else models
+    digests: dict[tuple, Mapping[str, str]] = {}
     runs: list[SweepRun] = []
     for point in _points(spec):
         values = {**spec.fixed, **point}
@@ -160,10 +161,28 @@ def plan_runs(
             raise SweepError(
                 spec.path, f"{section}.{err.key}" if err.key else section, f"at {shown}: {problem}"
             ) from None
+        digest = models if models is not None else _digest(_scenario_model_files(scenario), digests)
         for controller in spec.controllers:
-            rid = run_id(scenario, controller, point, models=models, code=code)
+            rid = run_id(scenario, controller, point, models=digest, code=code)
             runs.append(SweepRun(rid, controller, dict(point), scenario, len(runs)))
     return _distinct(spec, runs)
+
+
+def _scenario_model_files(scenario: Scenario) -> dict:
+    """Role -> the model file a scenario runs: its ``[model]`` files, else the packaged ones."""
+    files = provenance.default_model_files()
+    for role in ("urdf", "hydraulics"):
+        if getattr(scenario.model, role) is not None:
+            files[role] = getattr(scenario.model, role)
+    return files
+
+
+def _digest(files: Mapping[str, Any], cache: dict[tuple, Mapping[str, str]]) -> Mapping[str, str]:
+    """The files' digests (:func:`exo_pin.provenance.model_files_digest`), each set hashed once."""
+    key = tuple(sorted((k, str(v)) for k, v in files.items()))
+    if key not in cache:
+        cache[key] = provenance.model_files_digest(dict(key))
+    return cache[key]
 
 
 def _distinct(spec: SweepSpec, runs: list[SweepRun]) -> list[SweepRun]:
@@ -192,10 +211,7 @@ def _plan_walks(spec: SweepSpec, models: Mapping[str, str] | None, code: str) ->
                     "parameters" if key is None else f"{'fixed' if key in spec.fixed else 'parameters'}.{key}"
                 )
                 raise SweepError(spec.path, where, f"at {shown}: {err}") from None
-            files = tuple(sorted((k, str(v)) for k, v in walk_model_files(walk).items()))
-            if models is None and files not in digests:
-                digests[files] = provenance.model_files_digest(dict(files))
-            digest = models if models is not None else digests[files]
+            digest = models if models is not None else _digest(walk_model_files(walk), digests)
             rid = walk_run_id(walk, controller, point, models=digest, code=code)
             runs.append(SweepRun(rid, controller, dict(point), None, len(runs), walk))
     return _distinct(spec, runs)
