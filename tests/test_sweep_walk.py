@@ -22,6 +22,7 @@ from exo_pin.exceptions import ParameterError, SweepError
 from exo_pin.human import WalkingPattern
 from exo_pin.human.pattern import WALK_RATIO
 from exo_pin.sweep.walk import WALK_KEYS, WALK_METRIC_COLUMNS, walk_point, walk_run_id
+from exo_pin.walk import WalkParameters
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -310,8 +311,8 @@ def test_tiny_walk_sweep_rows_failed_row_resume_and_figure(tiny_sweep):
     assert 0.0 < float(ok["back_force_rms_N"]) <= float(ok["back_force_max_N"])
     assert 0.0 < float(ok["hydraulic_power_mean_W"]) < float(ok["hydraulic_power_peak_W"])
     assert float(ok["simulated_s"]) == pytest.approx(
-        WalkingPattern(steps=1, start_ramp=0.6).duration, abs=2e-3
-    )
+        WalkParameters(pattern=WalkingPattern(steps=1)).pattern.duration, abs=2e-3
+    )  # the resolved walk's: the standing start, its start ramp
     assert failed["status"] == "failed" and failed["error"] and "\n" not in failed["error"]
     assert float(failed["simulated_s"]) <= float(failed["failed_at_s"]) < 0.5
     assert f"at t={float(failed['failed_at_s']):.4f} s" in failed["error"]  # the simulator's time
