@@ -60,7 +60,10 @@ class SimulationLog:
     Standard signals: t [s], q (9), v (9), P1 (6), P2 (6) [Pa], u (6) [V], tau (6) [N m],
     F_hm (9) [N, N, N m] x 3, x_h (9) human poses, F_L (3), F_R (3) ground wrenches at the
     soles, phase (index into ``phase_names``), constraint_residual [m, rad], and whatever the
-    controller reports in ``signals()``.
+    controller reports in ``signals()``. In memory every float signal is float64; on disk
+    (:meth:`save_npz`) either as it is or, for the walk, in the compact form of
+    :mod:`exo_pin.log_format` (``t`` float64, the other float signals float32 to a relative
+    7.7e-6, ``contact_state`` int8, ``joint_power`` recomputed on loading).
     """
 
     signals: dict[str, np.ndarray]
@@ -87,10 +90,22 @@ class SimulationLog:
             dict(self.meta),
         )
 
-    def save_npz(self, path: str | Path) -> Path:
-        """Save as a compressed npz (atomically); ``phase_names`` and ``meta`` (strict JSON) included."""
+    def save_npz(self, path: str | Path, *, compact: bool = False) -> Path:
+        """Save as a compressed npz (atomically); ``phase_names`` and ``meta`` (strict JSON) included.
+
+        Args:
+            path: the file.
+            compact: the compact form of :mod:`exo_pin.log_format` (the walk's log): ``t``
+                float64, the other float signals float32 rounded to 16 mantissa bits
+                (relative error <= 7.7e-6), ``contact_state`` int8, ``joint_power`` recomputed
+                on loading; ~1 byte a number instead of ~6. False: every signal as it is.
+        """
+        from . import log_format
+
         buf = io.BytesIO()
         arrays = {k: v[: self.n] for k, v in self.signals.items()}
+        if compact:
+            arrays = log_format.encode(arrays)
         arrays["phase_names"] = np.array(self.phase_names)
         arrays["meta_json"] = np.array(json_text(self.meta, indent=None))
         np.savez_compressed(buf, **arrays)
@@ -98,9 +113,15 @@ class SimulationLog:
 
     @classmethod
     def load_npz(cls, path: str | Path) -> SimulationLog:
-        """Read a log written by :meth:`save_npz`."""
+        """Read a log written by :meth:`save_npz` (either form: the same signal names, order
+        and shapes; a compact log's rounded signals come back as float32)."""
+        from . import log_format
+
         with np.load(path, allow_pickle=False) as z:
-            signals = {k: z[k] for k in z.files if k not in ("phase_names", "meta_json")}
+            if log_format.is_compact(z):
+                signals = log_format.decode(z)
+            else:
+                signals = {k: z[k] for k in z.files if k not in ("phase_names", "meta_json")}
             names = tuple(str(s) for s in z["phase_names"])
             meta = json.loads(str(z["meta_json"]))
         n = len(signals["t"])

@@ -196,7 +196,7 @@ def run_walk(
     log.meta["walk"] = {"steps": p.steps, "transitions": [list(t) for t in transitions]}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        log.save_npz(out / "log.npz")
+        log.save_npz(out / "log.npz", compact=True)
         write_json(out / "metrics.json", metrics)
     return WalkResult(p, human, log, metrics, transitions, wall, error, out)
 
@@ -253,6 +253,6 @@ def _save_interrupted(out: Path | None, log, err, wall: float):
         return err
     metrics = {**summary_metrics(log, wall), "status": "interrupted", "error": one_line(err)}
     log.meta["status"] = "interrupted"
-    saved = log.save_npz(out / "log.npz")
+    saved = log.save_npz(out / "log.npz", compact=True)
     write_json(out / "metrics.json", metrics)
     return err.with_log(log, saved)
