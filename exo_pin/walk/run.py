@@ -65,7 +65,9 @@ def run_walk(
     hydraulics: HydraulicParameters | None = None,
     echo: Callable[[str], None] | None = None,
 ) -> WalkResult:
-    """Walk ``parameters.pattern.steps`` steps; write ``log.npz`` and ``metrics.json`` to ``out_dir``.
+    """Walk ``parameters.pattern.steps`` steps; write ``log.npz`` (the compact form of
+    :mod:`exo_pin.log_format`) and ``metrics.json`` to ``out_dir``. The metrics are computed
+    from the float64 log in memory, before it is written.
 
     A run stopped by a violated invariant is not raised: the result carries ``error`` and the
     log so far (its metrics say how many steps were completed).
