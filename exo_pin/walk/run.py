@@ -72,7 +72,9 @@ def run_walk(
     hydraulics: HydraulicParameters | None = None,
     echo: Callable[[str], None] | None = None,
 ) -> WalkResult:
-    """Walk ``parameters.pattern.steps`` steps; write ``log.npz`` and ``metrics.json`` to ``out_dir``.
+    """Walk ``parameters.pattern.steps`` steps; write ``log.npz`` (the compact form of
+    :mod:`exo_pin.log_format`) and ``metrics.json`` to ``out_dir``. The metrics are computed
+    from the float64 log in memory, before it is written.
 
     A run stopped by a violated invariant is not raised: the result carries ``error`` and the
     log so far (its metrics say how many steps were completed).
@@ -204,7 +206,7 @@ def run_walk(
     log.meta["walk"] = {"steps": p.steps, "transitions": [list(t) for t in transitions]}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        log.save_npz(out / "log.npz")
+        log.save_npz(out / "log.npz", compact=True)
         write_json(out / "metrics.json", metrics)
     return WalkResult(p, human, log, metrics, transitions, wall, error, out)
 
@@ -261,6 +263,6 @@ def _save_interrupted(out: Path | None, log, err, wall: float):
         return err
     metrics = {**summary_metrics(log, wall), "status": "interrupted", "error": one_line(err)}
     log.meta["status"] = "interrupted"
-    saved = log.save_npz(out / "log.npz")
+    saved = log.save_npz(out / "log.npz", compact=True)
     write_json(out / "metrics.json", metrics)
     return err.with_log(log, saved)
