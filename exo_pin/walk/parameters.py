@@ -21,6 +21,7 @@ __all__ = [
     "PAYLOAD_COM",
     "START_ACCELERATION",
     "START_RAMP_MIN",
+    "WEARER_BALANCE_MARGIN",
     "WEARER_MASS",
     "WalkParameters",
     "start_ramp_for",
@@ -157,6 +158,14 @@ def start_ramp_for(speed: float) -> float:
     return max(START_RAMP_MIN, 1.875 * float(speed) / START_ACCELERATION)
 
 
+#: The balancing reference's normal margin on each flat foot's heel and toe [N] with a wearer
+#: on the plates (True balance; without a wearer its default, 40 N). Measured (4 steps, 75 kg):
+#: at 40 N the walk ratio's 0.3 m/s pace (54.8 steps/min x 0.329 m) stopped at 0.48 s, the new
+#: stance foot rocking onto its heel after the first toe off; at 80 N it completes (3.6 N back
+#: force RMS) and the default pace with 3 unplanned lift-offs instead of 6. Without a wearer
+#: 80 N stops the walk at 0.26 s (40 N completes).
+WEARER_BALANCE_MARGIN = 80.0
+
 #: Per contact model, the walk's defaults of the settings left None in :class:`WalkParameters`:
 #: the phase-locked walk is the paper's set-up (and today's results); the unilateral walk needs
 #: the wearer's pose feed-forward, contact-aware rows in every phase, FARC's balancing force
@@ -237,7 +246,8 @@ class WalkParameters:
         human_feedforward, point_margin, allocation_mu, relax: the controller's settings of
             :func:`walk_gain_overrides`.
         balance: FARC's balancing force reference
-            (:class:`~exo_pin.control.balance.BalanceReference`; True: its defaults; False: none).
+            (:class:`~exo_pin.control.balance.BalanceReference`; True: its defaults, with a
+            wearer the normal margin :data:`WEARER_BALANCE_MARGIN`; False: none).
         allocation_smoothing: samples over which the overactuated phases' allocation moves to
             the QP's solution (:func:`walk_gain_overrides`); 0: at once.
         heel_strike_K4: C2's K4 in heel strike [1/s] (:func:`walk_gain_overrides`); 0: the
@@ -357,7 +367,9 @@ class WalkParameters:
         if isinstance(k4, bool) or not isinstance(k4, int | float) or not (math.isfinite(k4) and k4 >= 0.0):
             raise ParameterError(f"WalkParameters.heel_strike_K4: expected a gain >= 0 [1/s], got {k4!r}")
         if self.balance is True:
-            object.__setattr__(self, "balance", BalanceReference())
+            loaded = self.wearer_mass is not None and self.wearer_mass > 0.0
+            margin = WEARER_BALANCE_MARGIN if loaded else BalanceReference().normal_margin
+            object.__setattr__(self, "balance", BalanceReference(normal_margin=margin))
         if not (self.balance is False or isinstance(self.balance, BalanceReference)):
             raise ParameterError(
                 f"WalkParameters.balance: expected a BalanceReference, True, False or None, got {self.balance!r}"
