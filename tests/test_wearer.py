@@ -178,6 +178,8 @@ def test_the_unilateral_walk_stands_a_75_kg_wearer_and_ramps_by_its_speed():
     assert WalkParameters(pattern=fast).start_ramp == pytest.approx(1.875)
     assert start_ramp_for(0.1) == START_RAMP_MIN
     assert WalkParameters(pattern=fast, start_ramp=0.6).start_ramp == 0.6
+    assert p.balance.normal_margin == 80.0  # WEARER_BALANCE_MARGIN: the wearer presses the feet flat
+    assert WalkParameters(wearer_mass=0.0).balance.normal_margin == 40.0
     with pytest.raises(ParameterError, match="standing_start"):
         WalkParameters(standing_start=1)
     with pytest.raises(ParameterError, match="start_fraction"):
