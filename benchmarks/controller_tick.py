@@ -65,8 +65,9 @@ def _timed_ticks_kernel():
 
     @njit
     def timed(
-        n, warmup, ic, fc, x, F, u, pc, Hh, HP, HV, T0, T1, out, farc, flt, c2h, c2s, c1, grid, buf, costs
-    ):
+        n, warmup, ic, fc, x, F, u, pc, Hh, HP, HV, T0, T1, out, farc, flt, c2h, c2s, c1, grid, buf, costs,
+        extras,
+    ):  # fmt: skip
         JT, JI, FT, FP, KS, fr, W, si, K, xs, aux0, info, F27 = pc
         views = kp.stage_views(W, si, kp.state_nv(x.shape[0], si), JT.shape[0])
         dt = fc[kl.FC_DT]
@@ -83,7 +84,7 @@ def _timed_ticks_kernel():
                 costs[k - warmup] = (b - a) * 1e-3
             st, _ = kp.planar_sim_step_in(
                 x, u, t, (k + 1) * dt, dt, Hh, HP.shape[0] > 1, HP, HV, fc[kl.FC_INV_SPACING], T0, T1, out,
-                JT, JI, FT, FP, KS, fr, W, si, K, xs, aux0, info, F27, views,
+                JT, JI, FT, FP, KS, fr, W, si, K, xs, aux0, info, F27, views, extras,
             )  # fmt: skip
             if st != 0:
                 return k
@@ -130,7 +131,8 @@ def tick_costs(
         assert loop is not None, f"{controller_name} {phase_name}: the compiled loop does not apply"
         a = loop.arguments(x, plant.interaction(0.0, x[L.q], x[L.v])[0])
         costs = np.empty(ticks)
-        stop = _timed_ticks_kernel()(ticks, warmup, *a[:12], *a[14:20], np.zeros(2, dtype=np.int64), costs)
+        buf = np.zeros(2, dtype=np.int64)
+        stop = _timed_ticks_kernel()(ticks, warmup, *a[:12], *a[14:20], buf, costs, a[21])
         assert stop == -1, f"{controller_name} {phase_name}: the tick or the plant stopped at tick {stop}"
         return {"median": float(np.median(costs)), "p99": float(np.percentile(costs, 99)), "ticks": ticks}
     costs = np.empty(ticks)

@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._kernels import loop as _kl
+from ._kernels import plant as _kp
 from .control.arc import AdaptiveRobustLowLevel
 from .control.controller import CascadeController, Measurement, TrajectoryReference
 from .control.intent import ForceIntentInference
@@ -118,6 +119,7 @@ class CompiledLoop:
                 fi[k, 6:8] = shift
             ff[k] = friction
         self.feet_i, self.feet_f = fi, ff
+        self.extras = None if _without_extras(consts[6], consts[7], L.nv) else consts[7]
         self.ic = np.zeros(_kl.IC_SIZE, dtype=np.int64)
         self.fc = np.zeros(_kl.FC_SIZE)
         self.ic[_kl.IC_NCTRL] = options.steps_per_control
@@ -236,7 +238,7 @@ class CompiledLoop:
         x = np.array(self.x)
         _kl.run_steps(
             ic, self.fc.copy(), x, self.F.copy(), self.u.copy(), self.pc, self.Hh, self.HP, self.HV,
-            self.T0, self.T1, self.out, self.feet_i, self.feet_f, *self._controller_arrays(), self.LB,
+            self.T0, self.T1, self.out, self.feet_i, self.feet_f, *self._controller_arrays(), self.LB, self.extras,
         )  # fmt: skip
 
     def arguments(self, x: np.ndarray, F: np.ndarray) -> tuple:
@@ -248,7 +250,7 @@ class CompiledLoop:
         self.ic[_kl.IC_HAVE_F] = 1
         return (
             self.ic, self.fc, self.x, self.F, self.u, self.pc, self.Hh, self.HP, self.HV, self.T0, self.T1,
-            self.out, self.feet_i, self.feet_f, *self._controller_arrays(), self.LB,
+            self.out, self.feet_i, self.feet_f, *self._controller_arrays(), self.LB, self.extras,
         )  # fmt: skip
 
     @property
@@ -284,7 +286,7 @@ class CompiledLoop:
                 arrays = (*arrays[:5], self._desired_rows(start, int(ic[_kl.IC_END])))
             event = _kl.run_steps(
                 ic, fc, self.x, self.F, self.u, self.pc, self.Hh, self.HP, self.HV, self.T0, self.T1,
-                self.out, self.feet_i, self.feet_f, *arrays, self.LB,
+                self.out, self.feet_i, self.feet_f, *arrays, self.LB, self.extras,
             )  # fmt: skip
             rows = int(ic[_kl.IC_ROWS])
             if rows:
@@ -362,3 +364,13 @@ class CompiledLoop:
         except Exception as err:  # the error the per-step path raises
             return err
         return AssertionError(f"compiled loop: tick status {detail} without a matching error")
+
+
+def _without_extras(W, si, nv: int) -> bool:
+    """Whether the plant packed in W, si (:func:`exo_pin._kernels.plant.pack`) has the packaged
+    features: cavitation, and none of valve dynamics, sliding contacts (a constraint row with
+    friction) and the wearer's loads; run_steps then takes ``extras=None``, compiled for them."""
+    friction = W[_kp.W_B + nv * 6 + 18 : _kp.W_B + nv * 6 + 18 + int(si[_kp.I_M])]
+    wearer = _kp.W_B + nv * 6 + 18 + _kp.MAX_ROWS  # the wearer block's flag (plant.wearer_block)
+    plain = si[_kp.I_VALVE] == 0 and si[_kp.I_CAVITATION] != 0
+    return bool(plain and not np.any(friction != 0.0) and W[wearer] == 0.0)

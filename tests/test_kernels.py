@@ -137,3 +137,31 @@ def test_linear_algebra_matches_numpy(rng):
     assert np.abs(X - want).max() <= 1e-12 * np.abs(want).max(), "forward_columns"
     assert linalg.nan_max(1.0, 2.0) == 2.0 and linalg.nan_max(2.0, 1.0) == 2.0
     assert np.isnan(linalg.nan_max(1.0, np.nan)) and np.isnan(linalg.nan_max(np.nan, 1.0))
+
+
+def test_lapack_solve_is_numpys_solve_bit_for_bit(rng):
+    """lapack_solve == numpy.linalg.solve exactly (the same dgesv on the same copies), over sizes
+    and scales, C and non-contiguous inputs, and == np.linalg.solve compiled by numba (what it
+    replaces in C2's observer); the same LinAlgError as numba's for a singular matrix and for a
+    non-finite entry of A or of b; A and b are left untouched."""
+    from numba import njit
+
+    numba_solve = njit(lambda A, b: np.linalg.solve(A, b))
+    for trial in range(300):
+        n = 1 + trial % 9
+        A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-3, 3)
+        b = rng.normal(size=n)
+        if trial % 2:
+            A = np.asfortranarray(A)  # a non-C input takes the generic layout
+        A0, b0 = A.copy(), b.copy()
+        x = linalg.lapack_solve(A, b)
+        assert np.array_equal(x, np.linalg.solve(A, b)) and np.array_equal(x, numba_solve(A, b)), f"n = {n}"
+        assert np.array_equal(A, A0) and np.array_equal(b, b0)
+    cases = [(np.ones((3, 3)), np.ones(3)), (np.full((2, 2), np.nan), np.ones(2))]
+    cases.append((np.eye(2), np.array([1.0, np.inf])))
+    for A, b in cases:
+        with pytest.raises(np.linalg.LinAlgError) as want:
+            numba_solve(A, b)
+        with pytest.raises(np.linalg.LinAlgError, match="singular|infs or NaNs") as got:
+            linalg.lapack_solve(A, b)
+        assert str(got.value) == str(want.value)

@@ -108,6 +108,10 @@ KERNELS: tuple[KernelEntry, ...] = (
             "linalg.row_dot": "numpy.dot",
         },
     ),
+    *_tested_by(
+        "tests/test_kernels.py::test_lapack_solve_is_numpys_solve_bit_for_bit",
+        {"linalg.lapack_solve": "numpy.linalg.solve"},
+    ),
     # the planar rigid-body kernel against Pinocchio
     *_tested_by(
         "tests/test_planar_kernel.py::test_frames_match_pinocchio",

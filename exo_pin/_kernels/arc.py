@@ -18,6 +18,7 @@ from . import hydraulics as _kh
 from . import planar as _kpl
 from . import reduction as _kred
 from .allocation import ratio_rows, solve_stacked
+from .linalg import lapack_solve
 
 
 @njit(cache=True, nogil=True)
@@ -59,7 +60,7 @@ def arc_before_allocation(
         for b in range(k):
             acc -= (C[a, b] + Fr[a, b]) * w[b]
         drive[a] = acc
-    accel = np.linalg.solve(M, drive)
+    accel = lapack_solve(M, drive)  # np.linalg.solve's LAPACK call, bit for bit
     for a in range(k):
         e = q_ind[a] - y[a]
         y[a] += dt * (w[a] + L1 * e)

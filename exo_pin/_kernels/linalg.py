@@ -4,6 +4,10 @@ and one Gaussian elimination (the plant's Delassus system, FARC's invkine Newton
 Plain loops: the systems are at most about 15 x 15, where a LAPACK call costs more than the
 arithmetic. References: :func:`exo_pin.constrained.forward_dynamics` (the KKT solve) and
 ``numpy.linalg.solve`` (the elimination, LAPACK's dgesv, which also pivots by rows).
+
+:func:`lapack_solve` is ``numpy.linalg.solve`` for one square system as numba compiles it
+(the same LAPACK call on the same column-major copies, so the same bits) without numba's
+generic shape checks and their formatted messages: a fraction of its compile time.
 """
 
 from __future__ import annotations
@@ -11,7 +15,43 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.np import linalg as _nblinalg  # numba's LAPACK binding (what np.linalg.solve calls)
+
+_nblinalg.ensure_lapack()  # scipy's LAPACK behind numba's helper
+_XGESV = _nblinalg._LAPACK().numba_xgesv(types.float64)
+_KIND_D = ord("d")
+_F_INT = _nblinalg.F_INT_nptype
+_keep_alive = _nblinalg._dummy_liveness_func
+
+
+@njit(cache=True, nogil=True)
+def lapack_solve(A, b):
+    """x (n,) = A^-1 b for A (n, n), b (n,) float64: ``numpy.linalg.solve`` as numba compiles
+    it (LAPACK's dgesv on column-major copies; the same errors: LinAlgError for a non-finite
+    entry or a singular A), bit for bit."""
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(n):
+            if not math.isfinite(A[i, j]):
+                raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
+    for i in range(n):
+        if not math.isfinite(b[i]):
+            raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
+    a = np.empty((n, n)).T  # column-major (the copy LAPACK overwrites)
+    for i in range(n):
+        for j in range(n):
+            a[i, j] = A[i, j]
+    x = b.copy()
+    ipiv = np.empty(n, dtype=_F_INT)
+    r = _XGESV(_KIND_D, n, 1, a.ctypes, n, ipiv.ctypes, x.ctypes, n)
+    if r < 0:
+        raise AssertionError("dgesv: an illegal argument")
+    if r > 0:
+        raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+    _keep_alive([a.size, x.size, ipiv.size])
+    return x
+
 
 # Status codes of kkt_solve_ws (exo_pin._kernels.plant adds NON_FINITE = 1 to them).
 OK, NOT_PD, SINGULAR = 0, 2, 3

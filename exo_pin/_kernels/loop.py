@@ -299,7 +299,7 @@ def _log_row(LB, r, t, x, u, pc, Hh, human, feet_i, feet_f, ic, fc, farc, flt, c
 
 @njit(cache=True, nogil=True)
 def run_steps(
-    ic, fc, x, F_now, u, pc, Hh, HP, HV, T0, T1, out, feet_i, feet_f, farc, flt, c2h, c2s, c1, grid, LB,
+    ic, fc, x, F_now, u, pc, Hh, HP, HV, T0, T1, out, feet_i, feet_f, farc, flt, c2h, c2s, c1, grid, LB, extras,
 ):  # fmt: skip
     """Steps ``ic[IC_STEP]`` up to ``ic[IC_END]`` of the closed loop (see the module docstring).
 
@@ -310,7 +310,10 @@ def run_steps(
     feet_f (nf,): how the contact forces make F_L, F_R (per foot entry: foot (0 left, 1
     right), first multiplier, count, its planar slots (3), the contact and sole frames of a
     shifted wrench (-1 when not shifted); its friction coefficient); LB (rows, LOG_SIZE): the
-    log rows of this call, from row 0 (``ic[IC_ROWS]`` of them on return).
+    log rows of this call, from row 0 (``ic[IC_ROWS]`` of them on return). extras: None for
+    a plant with the packaged features (cavitation; no valve dynamics, sliding contacts or
+    wearer's loads: a type, so numba compiles this run_steps without the others), else si
+    (each feature looked up at run time; :func:`~exo_pin._kernels.plant.planar_rk4_in`).
 
     Returns an ``EV_*`` event: EV_END (``ic[IC_STEP] == ic[IC_END]``), or at step
     ``ic[IC_STEP]``: EV_TICK (the tick failed, its status in ``ic[IC_DETAIL]``), EV_PLANT (the
@@ -349,7 +352,7 @@ def run_steps(
         t_next = (step + 1) * dt
         status, _ = planar_sim_step_in(
             x, u, t, t_next, dt, Hh, gridded, HP, HV, fc[FC_INV_SPACING], T0, T1, out,
-            JT, JI, FT, FP, KS, fr, W, si, K, xs, aux0, info, F27, views,
+            JT, JI, FT, FP, KS, fr, W, si, K, xs, aux0, info, F27, views, extras,
         )  # fmt: skip
         res_ok = info[5]
         if status != 0 or res_ok % 2.0 != 1.0 or (human and res_ok >= 2.0):

@@ -77,19 +77,8 @@ def wearer_block(W, nv):
 
 
 def pack(
-    hp,
-    B,
-    gains,
-    valve_dynamics,
-    human,
-    damped,
-    crow,
-    cidx,
-    support,
-    friction=None,
-    cuffs=None,
-    cavitation=False,
-):
+    hp, B, gains, valve_dynamics, human, damped, crow, cidx, support, friction=None, cuffs=None, cavitation=False
+):  # fmt: skip
     """(W, si, aux) for the stages (:func:`planar_stage`,
     :func:`exo_pin._kernels.pinocchio_stage.plant_stage`); aux is the view of W that receives
     the outputs. ``friction`` (m,): per constraint row its sliding friction coefficient
@@ -215,32 +204,14 @@ def actuation(hp, xs, u, nv, valve_dynamics, tau, dx, si):
     if si[I_CAVITATION] != 0:
         c = void_offset(nv, si)
         cavitating_rhs(
-            hp,
-            xs[nv - 6 : nv],
-            xs[s - 6 : s],
-            xs[s : s + 6],
-            xs[s + 6 : s + 12],
-            x_v,
-            xs[c : c + 6],
-            xs[c + 6 : c + 12],
-            tau,
-            dx[s : s + 6],
-            dx[s + 6 : s + 12],
-            dx[c : c + 6],
-            dx[c + 6 : c + 12],
-        )
+            hp, xs[nv - 6 : nv], xs[s - 6 : s], xs[s : s + 6], xs[s + 6 : s + 12], x_v, xs[c : c + 6],
+            xs[c + 6 : c + 12], tau, dx[s : s + 6], dx[s + 6 : s + 12], dx[c : c + 6], dx[c + 6 : c + 12],
+        )  # fmt: skip
     else:
         hydraulic_rhs(
-            hp,
-            xs[nv - 6 : nv],
-            xs[s - 6 : s],
-            xs[s : s + 6],
-            xs[s + 6 : s + 12],
-            x_v,
-            tau,
-            dx[s : s + 6],
+            hp, xs[nv - 6 : nv], xs[s - 6 : s], xs[s : s + 6], xs[s + 6 : s + 12], x_v, tau, dx[s : s + 6],
             dx[s + 6 : s + 12],
-        )
+        )  # fmt: skip
     if valve_dynamics:
         valve_rhs(hp, xs[s + 12 : s + 18], xs[s + 18 : s + 24], u, dx[s + 12 : s + 18], dx[s + 18 : s + 24])
     return nan_sum(tau, 6)
@@ -352,13 +323,15 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
     :func:`plant_stage`, without the RK4 update). Returns OK, NON_FINITE, NOT_PD or SINGULAR."""
     nv = state_nv(xs.shape[0], si)
     consts, ws = stage_views(W, si, nv, JT.shape[0])
-    return _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, K[row], 0)
+    return _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, K[row], 0, si)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx, hs):
+def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx, hs, extras):
     """:func:`planar_stage` with W's views made (:func:`stage_views`); the derivative into dx.
-    hs: which of the step's stage times (0, 1, 2: t, t + dt/2, t + dt) for the wearer's loads."""
+    hs: which of the step's stage times (0, 1, 2: t, t + dt/2, t + dt) for the wearer's loads.
+    extras: None for the packaged plant's features (cavitation; no valve dynamics, sliding
+    contacts, wearer's loads: numba compiles only them), else si (each looked up at run time)."""
     nv = state_nv(xs.shape[0], si)
     hp, B, gains, aux, friction, wearer = consts
     M, nle, G, rhs, ev, Jh, Jc, gamma, Jf, af, pose, work, L, X, y, A, b, Jforce = ws
@@ -371,15 +344,25 @@ def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx
     if finite != 0.0:
         return NON_FINITE
     _kpl.forward(JT, JI, q, v, KS)
-    finite += actuation(hp, xs, u, nv, valve_dynamics, tau, dx, si)
+    if extras is None:  # actuation's path with cavitation, without valve dynamics
+        s = 2 * nv
+        c = void_offset(nv, si)
+        cavitating_rhs(
+            hp, xs[nv - 6 : nv], xs[s - 6 : s], xs[s : s + 6], xs[s + 6 : s + 12], u, xs[c : c + 6],
+            xs[c + 6 : c + 12], tau, dx[s : s + 6], dx[s + 6 : s + 12], dx[c : c + 6], dx[c + 6 : c + 12],
+        )  # fmt: skip
+        finite += nan_sum(tau, 6)
+    else:
+        finite += actuation(hp, xs, u, nv, valve_dynamics, tau, dx, si)
     _kpl.mass_matrix(JT, JI, KS, M, work)
     _kpl.bias_terms(JT, JI, KS, nle, G, work)
     actuated_force(B, tau, nle, rhs)
     if si[I_HUMAN] != 0:
         planar_interface_kinematics(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev, pose)
         finite += interface_force(h_pose, h_vel, ep, ev, Jh, gains, si, F, rhs)
-        if wearer[0] != 0.0:
-            finite += wearer_plate_force(wearer, hs, ep, Jh, rhs)
+        if extras is not None:
+            if wearer[0] != 0.0:
+                finite += wearer_plate_force(wearer, hs, ep, Jh, rhs)
     else:
         F[:] = 0.0
     if finite != 0.0:  # NaN: something above was not finite
@@ -396,10 +379,10 @@ def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx
             Jc[r, i] = Jf[c, pr, i]
         gamma[r] = af[c, pr]
     sliding = False
-    for r in range(m):
-        if friction[r] != 0.0:
-            sliding = True
-    if sliding:  # sliding contacts: F_x = c F_n on their normal rows, J_f = J_c + c J_x there
+    if extras is not None:
+        for r in range(m):
+            sliding = sliding or friction[r] != 0.0
+    if extras is not None and sliding:  # sliding: F_x = c F_n on their normal rows, J_f = J_c + c J_x there
         for r in range(m):
             c = si[I_ROWS + m + r]
             for i in range(nv):
@@ -424,12 +407,13 @@ def planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
     step on the reference path, which raises the documented error).
     """
     views = stage_views(W, si, state_nv(xs.shape[0], si), JT.shape[0])
-    return planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views)
+    return planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views, si)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views):
-    """:func:`planar_rk4` with ``views`` = :func:`stage_views`' (the compiled loop's, once per call)."""
+def planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views, extras):
+    """:func:`planar_rk4` with ``views`` = :func:`stage_views`' (the compiled loop's, once per
+    call); extras: None for the packaged plant's features (see :func:`_stage_core`), else si."""
     nv = state_nv(xs.shape[0], si)
     w_aux = _aux_offset(nv)
     consts, ws = views
@@ -437,7 +421,7 @@ def planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0,
         hs = 0 if stage == 0 else (1 if stage < 3 else 2)
         src = x if stage == 0 else xs
         status = _stage_core(
-            src, u, JT, JI, FT, FP, KS, fr, Hh[2 * hs], Hh[2 * hs + 1], consts, ws, si, K[stage], hs
+            src, u, JT, JI, FT, FP, KS, fr, Hh[2 * hs], Hh[2 * hs + 1], consts, ws, si, K[stage], hs, extras
         )
         if status != OK:
             return status, stage
@@ -528,16 +512,16 @@ def planar_sim_step(
     views = stage_views(W, si, state_nv(x.shape[0], si), JT.shape[0])
     return planar_sim_step_in(
         x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, out, JT, JI, FT, FP, KS, fr, W, si, K, xs,
-        aux0, info, F27, views,
+        aux0, info, F27, views, si,
     )  # fmt: skip
 
 
 @njit(cache=True, nogil=True, inline="always")
 def planar_sim_step_in(
     x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, out, JT, JI, FT, FP, KS, fr, W, si, K, xs,
-    aux0, info, F27, views,
+    aux0, info, F27, views, extras,
 ):  # fmt: skip
-    """:func:`planar_sim_step` with ``views`` = :func:`stage_views`'."""
+    """:func:`planar_sim_step` with ``views`` = :func:`stage_views`', ``extras`` as planar_rk4_in's."""
     end = t + dt
     hrow = 4 if t_next == end else 6
     if grid and si[I_HUMAN] != 0:
@@ -549,7 +533,7 @@ def planar_sim_step_in(
             ok = ok and human_sample(HP, HV, inv_spacing, t_next, Hh[6], Hh[7])
         if not ok:
             return HUMAN_OUT_OF_RANGE, -1
-    status, stage = planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views)
+    status, stage = planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views, extras)  # fmt: skip
     if status != OK:
         return status, stage
     n = out.shape[0]
