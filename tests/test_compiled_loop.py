@@ -88,6 +88,22 @@ def test_compiled_loop_matches_the_per_step_path(exo, hyd, name, controller):
             assert abs(fast.metrics[key] - value) <= RTOL * max(abs(value), 1e-12), f"metric {key}"
 
 
+def test_compiled_loop_with_the_optional_plant_features(exo, hyd):
+    """The packaged plant (cavitation; no valve dynamics, sliding or wearer's loads) runs the
+    run_steps compiled for it (``extras`` None); valve dynamics on and cavitation off take the
+    general one (every feature looked up at run time): the per-step path's run either way."""
+    scenario = load_scenario(SCENARIOS / "set2_lsp.toml").with_times(0.02)
+    for hydraulics, packaged in ((hyd, True), (replace(hyd, valve_dynamics=True, cavitation=False), False)):
+        s = build_run(scenario, "FARC+C2", exo=exo, hydraulics=hydraulics)
+        sim.simulate(s.plant, s.controller, s.x0, s.options)
+        loop = CompiledLoop.prepare(s.plant, s.controller, None, s.options)  # after the run: reset
+        assert loop is not None and (loop.extras is None) == packaged, f"packaged {packaged}: extras"
+        if not packaged:
+            fast, slow = _scenario_run(exo, hydraulics, "set2_lsp", "FARC+C2", 0.02)
+            _assert_same_run(fast, slow, "valve dynamics, no cavitation")
+            assert _rel(fast.final_state, slow.final_state) <= RTOL, "final state"
+
+
 def test_compiled_loop_events_match_the_per_step_path(exo, hyd):
     """Projections on every step (projection tolerance 0: the loop returns to Python each
     step and recomputes the wrench at the next tick), a control period of two steps, a log of
