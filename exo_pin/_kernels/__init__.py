@@ -13,7 +13,8 @@ Modules, by concept:
 ``hydraulics``      the cylinder formulas, each once (Eq. 27, 30, 34-35); reads the packed
                     parameters (:attr:`exo_pin.hydraulics.HydraulicParameters.packed`)
 ``interface``       the interaction frames' kinematics and the spring wrench (Eq. 28)
-``linalg``          the KKT solve of a phase's forward dynamics, one Gaussian elimination
+``linalg``          the KKT solve of a phase's forward dynamics, one Gaussian elimination,
+                    numpy's LAPACK solve (C2's observer) without numba's generic checks
 ``planar``          the planar rigid-body kernel (kinematics, M, C, G, frame Jacobians)
 ``plant``           the plant's stage, RK4 step and simulator step on the planar kernel
 ``plant_backend``   the plant's compiled backend: the Python side that drives those kernels
