@@ -162,6 +162,6 @@ def test_lapack_solve_is_numpys_solve_bit_for_bit(rng):
     for A, b in cases:
         with pytest.raises(np.linalg.LinAlgError) as want:
             numba_solve(A, b)
-        with pytest.raises(np.linalg.LinAlgError, match="singular|infs or NaNs") as got:
+        with pytest.raises(np.linalg.LinAlgError, match=r"singular|infs or NaNs") as got:
             linalg.lapack_solve(A, b)
         assert str(got.value) == str(want.value)
