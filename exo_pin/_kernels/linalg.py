@@ -19,10 +19,14 @@ from numba import njit, types
 from numba.np import linalg as _nblinalg  # numba's LAPACK binding (what np.linalg.solve calls)
 
 _nblinalg.ensure_lapack()  # scipy's LAPACK behind numba's helper
-_XGESV = _nblinalg._LAPACK().numba_xgesv(types.float64)
+# numba's own binding of ?gesv (the one np.linalg.solve calls): info(kind, n, nrhs, a, lda, ipiv, b, ldb)
+_F64P = types.CPointer(types.float64)
+_XGESV = types.ExternalFunction(
+    "numba_xgesv",
+    types.intc(types.char, types.intp, types.intp, _F64P, types.intp, types.CPointer(_nblinalg.F_INT_nbtype), _F64P, types.intp),
+)  # fmt: skip
 _KIND_D = ord("d")
 _F_INT = _nblinalg.F_INT_nptype
-_keep_alive = _nblinalg._dummy_liveness_func
 
 
 @njit(cache=True, nogil=True)
@@ -45,11 +49,11 @@ def lapack_solve(A, b):
     x = b.copy()
     ipiv = np.empty(n, dtype=_F_INT)
     r = _XGESV(_KIND_D, n, 1, a.ctypes, n, ipiv.ctypes, x.ctypes, n)
-    if r < 0:
+    # a and ipiv used after the call: numba frees an array after its last use (.ctypes is not)
+    if r < 0 or a.shape[0] != n or ipiv.shape[0] != n:
         raise AssertionError("dgesv: an illegal argument")
     if r > 0:
         raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
-    _keep_alive([a.size, x.size, ipiv.size])
     return x
 
 
