@@ -145,7 +145,7 @@ def test_an_unknown_format_version_is_refused(rng):
 @pytest.fixture(scope="module")
 def default_walk(tmp_path_factory):
     out = tmp_path_factory.mktemp("walk_log")
-    return run_walk(WalkParameters().with_steps(1), out_dir=out, progress=False), out
+    return run_walk(WalkParameters().with_steps(2), out_dir=out, progress=False), out
 
 
 @pytest.mark.slow

@@ -236,12 +236,28 @@ class WalkingMotion(GridMotion):
             _foot(pattern, gait, geo, sigma, k, clinical_hip) for k, sigma in enumerate((sigma_l, sigma_r))
         ]
         hip0 = _pelvis(pattern, gait, geo, sigma_r, 0.0)
+        # The pelvis height holds the knee flexion over a whole stride even when the walk is
+        # shorter (one step from standing is 0.3 strides): a short walk starts in the pose a
+        # long one starts in. A walk of a stride or more covers every phase of the gait itself.
+        sized = [(hip0, feet)]
+        if sigma_r[-1] - sigma_r[0] < 1.0:
+            sigma_x = sigma_r[0] + np.linspace(0.0, 1.0, 4001)
+            feet_x = [
+                _foot(pattern, gait, geo, s, k, clinical_hip) for k, s in enumerate((sigma_x - 0.5, sigma_x))
+            ]
+            sized.append((_pelvis(pattern, gait, geo, sigma_x, 0.0), feet_x))
 
         def min_flexion(drop: float) -> float:
-            """Smallest knee flexion [rad] of either leg over the walk (-1 if out of reach)."""
-            hip = (hip0[0], hip0[1] - drop)
-            betas = np.concatenate([_leg_ik(geo, hip, f[:3])[2] for f in feet])
-            return float(betas.min()) if np.isfinite(betas).all() else -1.0
+            """Smallest knee flexion [rad] of either leg over the walk, and over a whole stride
+            from its start when it is shorter (-1 if out of reach)."""
+            out = math.inf
+            for hip_path, paths in sized:
+                hip = (hip_path[0], hip_path[1] - drop)
+                betas = np.concatenate([_leg_ik(geo, hip, f[:3])[2] for f in paths])
+                if not np.isfinite(betas).all():
+                    return -1.0
+                out = min(out, float(betas.min()))
+            return out
 
         lo, hi = 0.0, 0.5  # [m]
         if min_flexion(hi) < pattern.min_knee_flexion:
