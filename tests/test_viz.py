@@ -722,10 +722,11 @@ def test_view_command_serves_plays_live_in_chromium_replays_and_stops_on_sigterm
 @pytest.mark.browser
 @pytest.mark.slow
 def test_walk_viz_plays_live_in_chromium_and_stops_on_sigterm(webgl, tmp_path):
-    """`exo-pin walk --steps 1 --viz`: walks, serves, plays the walk in headless Chromium once
-    it connects (the scene moves), and exits 0 on SIGTERM with no server left."""
+    """`exo-pin walk --steps 2 --viz`: walks, serves, plays the walk in headless Chromium once
+    it connects (the scene moves), and exits 0 on SIGTERM with no server left. (Two steps: one
+    step from standing is 0.64 s, most of it standing still.)"""
     cmd = LiveCommand(
-        ["walk", "--steps", "1", "--viz", "--out", str(tmp_path / "w"), "--no-progress"], tmp_path
+        ["walk", "--steps", "2", "--viz", "--out", str(tmp_path / "w"), "--no-progress"], tmp_path
     )
     page = None
     try:

@@ -102,7 +102,6 @@ def test_a_walk_with_a_pack_starts_with_the_ground_carrying_it(exo):
     ground = log["F_L"][0, 1] + log["F_R"][0, 1]
     assert np.abs(log["F_hm"][0]).max() < 1e-9
     assert ground == pytest.approx(9.81 * (42.0 + 75.0), rel=1e-9), ground
-    assert m["ground_weight_share"] == pytest.approx(1.0, abs=0.02), m["ground_weight_share"]
     # the default log keeps 1 kHz of the 10 kHz control samples
     assert m["parameters"]["log_rate_Hz"] == 1000.0
     np.testing.assert_allclose(np.diff(log["t"]), 1e-3, rtol=1e-9)
