@@ -314,7 +314,8 @@ def test_tiny_walk_sweep_rows_failed_row_resume_and_figure(tiny_sweep):
         WalkParameters(pattern=WalkingPattern(steps=1)).pattern.duration, abs=2e-3
     )  # the resolved walk's: the standing start, its start ramp
     assert failed["status"] == "failed" and failed["error"] and "\n" not in failed["error"]
-    assert float(failed["simulated_s"]) <= float(failed["failed_at_s"]) < 0.5
+    duration = WalkParameters(pattern=WalkingPattern(steps=1)).pattern.duration
+    assert float(failed["simulated_s"]) <= float(failed["failed_at_s"]) < duration  # stopped mid-walk
     assert f"at t={float(failed['failed_at_s']):.4f} s" in failed["error"]  # the simulator's time
     assert float(failed["steps_completed"]) == 0.0
     assert result.failed and len(result.failed_ids) == 1
