@@ -430,16 +430,17 @@ def test_exported_page_draws_and_moves_in_chromium(webgl, exported):
 
 @pytest.mark.slow
 def test_walk_page_from_the_cli_draws_the_walk_in_chromium(webgl, tmp_path):
-    """The page `exo-pin walk --steps 1 --html FILE` writes (the real walk, not a synthetic
-    log) draws the exoskeleton and the human ghost in headless Chromium, and moves."""
+    """The page `exo-pin walk --steps 2 --html FILE` writes (the real walk, not a synthetic
+    log) draws the exoskeleton and the human ghost in headless Chromium, and moves. (Two
+    steps: one step from standing is 0.64 s, most of it standing still.)"""
     from exo_pin import cli
 
     page = tmp_path / "walk.html"
     before = meshcat_server_pids()
     code = cli.main(
-        ["walk", "--steps", "1", "--out", str(tmp_path / "w"), "--html", str(page), "--no-progress"]
+        ["walk", "--steps", "2", "--out", str(tmp_path / "w"), "--html", str(page), "--no-progress"]
     )
-    assert code == 0, "exo-pin walk --steps 1 failed"
+    assert code == 0, "exo-pin walk --steps 2 failed"
     assert_no_new_servers(before)
     early = screenshot(webgl, page.as_uri(), 300, "walk_early")
     late = screenshot(webgl, page.as_uri(), 1500, "walk_late")
