@@ -229,13 +229,13 @@ class Plant:
         )
         self.backend = backend
         self.foot_loads = foot_loads
-        self._cuff_offsets = None
+        self._plate = None
         if foot_loads is not None:
             if human is None:
                 raise ParameterError("Plant: foot_loads need a human (the wearer's motion)")
-            from .human.wearer import cuff_offsets
+            from .human.wearer import PlateWrench
 
-            self._cuff_offsets = cuff_offsets(exo)
+            self._plate = PlateWrench(exo)
         self._zero_F = np.zeros(9)
         self.contact = contact
         self.contact_state: ContactState | None = None
@@ -347,13 +347,10 @@ class Plant:
     def dynamic_wrench(self, t: float, q: np.ndarray, v: np.ndarray, F_hm: np.ndarray) -> np.ndarray:
         """The wrenches at back and cuffs [N, N m] (9,) that act on the rigid body at (t, q):
         the interface's F_hm plus, with foot loads, the wearer's weight on the plates expressed
-        at the cuffs (:func:`exo_pin.human.wearer.plate_wrenches`)."""
+        at the cuffs (:class:`exo_pin.human.wearer.PlateWrench`)."""
         if self.foot_loads is None:
             return F_hm
-        from .human.wearer import plate_wrenches
-
-        poses = exo_interaction_state(self.exo, q, v).poses
-        return F_hm + plate_wrenches(self.foot_loads.at(t), (poses[5], poses[8]), self._cuff_offsets)
+        return F_hm + self._plate(q, self.foot_loads.at(t))
 
     def rk4_step(
         self, t: float, x: np.ndarray, u: np.ndarray, dt: float, outputs: dict | None = None

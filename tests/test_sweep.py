@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from spec_files import read_rows, write_spec
 
 import exo_pin.exceptions
 from exo_pin import sweep as S
@@ -36,15 +37,7 @@ duration_s = 0.05
 """
 
 
-def _write(tmp: Path, text: str, name: str = "spec.toml") -> Path:
-    path = tmp / name
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
-def _rows(path: Path) -> list[dict[str, str]]:
-    with path.open(encoding="utf-8", newline="") as f:
-        return list(csv.DictReader(f))
+_write, _rows = write_spec, read_rows
 
 
 def _physics(row: dict[str, str]) -> dict[str, str]:

@@ -5,7 +5,6 @@ stopped, resume, the figure) and scripts/walk_table.py."""
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import runpy
@@ -14,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from spec_files import read_rows, write_spec
 
 from exo_pin import sweep as S
 from exo_pin.cli import build_parser, main
@@ -28,15 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def _write(tmp: Path, text: str, name: str = "spec.toml") -> Path:
-    path = tmp / name
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
-def _rows(path: Path) -> list[dict[str, str]]:
-    with path.open(encoding="utf-8", newline="") as f:
-        return list(csv.DictReader(f))
+_write, _rows = write_spec, read_rows
 
 
 # ----------------------------------------------------------------------------- validation

@@ -194,7 +194,7 @@ class ContactAwareAllocator:
         self._calls = 0
         self._sole_ids = {sl.start: fid for sl, fid in zip(pd.slices, pd.contact_ids, strict=True)}
         self.square = len(phase.independent) == 6
-        self._cuffs = None
+        self._plate = None
         self.relaxed_qp = RelaxedAllocation(self.qp.bounds, settings.relax_weight) if settings.relax else None
         self._smoother = _NearestAllocation(self.qp.bounds)
         self._level_rows = None
@@ -221,15 +221,11 @@ class ContactAwareAllocator:
         foot's heel and toe shares; friction rows with ``mu``)."""
         s = self.settings
         if foot_loads is not None:  # the wearer's weight on the plates loads the contacts too
-            if self._cuffs is None:
-                from ..human.wearer import cuff_offsets
+            if self._plate is None:
+                from ..human.wearer import PlateWrench
 
-                self._cuffs = cuff_offsets(self.exo)
-            from ..human.wearer import plate_wrenches
-            from ..interface import exo_interaction_state
-
-            poses = exo_interaction_state(self.exo, q, np.zeros(self.exo.model.nv)).poses
-            W = plate_wrenches(foot_loads, (poses[5], poses[8]), self._cuffs)
+                self._plate = PlateWrench(self.exo)
+            W = self._plate(q, foot_loads)
             F_hm = W if F_hm is None else np.asarray(F_hm, dtype=float) + W
         lam0, Lam = self._contact_force_map(self.exo, self.phase, q, v, F_hm)  # leaves oMf at q
         lam0 = lam0 + Lam @ friction_torques(self.params, q[3:], v[3:])
