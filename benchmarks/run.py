@@ -284,14 +284,18 @@ def bench_cold_start(timeout: float = 600.0) -> dict:
     """The first run with an empty numba cache: ``exo-pin run set2_lsp --controller FARC+C2
     --set duration_s=0.2`` in a subprocess with NUMBA_CACHE_DIR a fresh folder [s wall], then
     the same command again (the cache warm), and whether the first printed the compile notice;
-    ``*_cpu_s``: the subprocess's CPU time (user + system) [s], which other jobs on the machine
-    do not inflate."""
+    ``cold_one_process_s``: the first run again with another fresh cache and
+    ``EXO_PIN_PRECOMPILE=0`` (no helper process compiling on the second core,
+    :mod:`exo_pin._kernels.precompile`); ``*_cpu_s``: the subprocess's CPU time (user + system,
+    the helper's included) [s], which other jobs on the machine do not inflate."""
     import tempfile
 
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
-        env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba"), "PYTHONPATH": str(ROOT)}
-        for key in ("cold_s", "warm_s"):
+        for key in ("cold_s", "warm_s", "cold_one_process_s"):
+            cache = Path(tmp) / ("numba_one" if key == "cold_one_process_s" else "numba")
+            env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)}
+            env["EXO_PIN_PRECOMPILE"] = "0" if key == "cold_one_process_s" else "1"
             cmd = [sys.executable, "-m", "exo_pin.cli", "run", "set2_lsp", "--controller", "FARC+C2"]
             cmd += ["--set", "duration_s=0.2", "--out", str(Path(tmp) / key)]
             import resource
@@ -600,7 +604,8 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"\ncold start (empty numba cache, exo-pin run set2_lsp --controller FARC+C2 --set duration_s=0.2): "
             f"{cold['cold_s']:.1f} s wall ({cold['cold_cpu_s']:.1f} s CPU), warm {cold['warm_s']:.1f} s; "
-            f"notice printed: {cold['notice']}"
+            f"notice printed: {cold['notice']}; without the helper process "
+            f"{cold['cold_one_process_s']:.1f} s wall ({cold['cold_one_process_cpu_s']:.1f} s CPU)"
         )
 
     # ------------------------------------------------------------------ JSON

@@ -75,8 +75,10 @@ def run_scenario(
 
 def _run_scenario_locked(scenario: Scenario, out_dir: Path, progress, echo) -> ScenarioResult:
     from . import plots
+    from ._kernels import precompile
     from .experiments import controller_slug, run_controller, run_meta
 
+    precompile.start()  # a first run: the compiled loop's kernels compile on two cores
     say = echo or (lambda _msg: None)
     exo, hyd = scenario.model.build()
     motion = build_human_motion(scenario, exo)

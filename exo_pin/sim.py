@@ -37,6 +37,7 @@ from typing import Protocol
 import numpy as np
 
 from ._blas import with_limited_blas_threads
+from ._kernels import precompile
 from .compiled_loop import CompiledLoop
 from .control.controller import Controller, ControllerContext, Measurement
 from .exceptions import (
@@ -415,6 +416,7 @@ def simulate(
     bar = None  # made once the kernels are compiled, so that its rate leaves the compile out
     if fast is not None:
         with _compile_notice(options.progress):
+            precompile.finish()  # the helper's share (if precompile.start() ran), then this one
             fast.compile()
         bar = _progress_bar(n_steps, options.progress)
     wall0 = time.perf_counter()

@@ -27,6 +27,10 @@ Modules, by concept:
 ``filters``         the differentiators' steps (FARC's state-variable filter, C1's difference)
 ``loop``            the compiled closed loop: the built-in cascades' tick and many plant steps
 ``cache``           where numba caches them (the install, the user's cache folder, a temporary one)
+``jit``             how they compile: ``entry`` (Python calls it) or ``kernel`` (only kernels do:
+                    no CPython wrapper; a Python call goes to a twin)
+``precompile``      a first run's compile on two cores (a helper process compiles one share
+                    of the compiled loop's kernels into the cache; ``_loop_signatures``)
 =================== ===================================================================
 """
 

@@ -15,12 +15,14 @@ whenever any kernel source changed (:func:`drop_stale`: a digest of the sources 
 from __future__ import annotations
 
 import hashlib
+import inspect
 import os
+import sys
 import tempfile
 import warnings
 from pathlib import Path
 
-__all__ = ["cache_directory", "configure_cache", "drop_stale", "sources_digest"]
+__all__ = ["cache_directory", "cache_folder", "configure_cache", "drop_stale", "index_file", "sources_digest"]
 
 
 def _writable(folder: Path) -> bool:
@@ -109,9 +111,26 @@ def configure_cache() -> str:
     return kind
 
 
-def _drop_stale_here(numba) -> None:
-    """:func:`drop_stale` on the folder numba caches this package's kernels in."""
+def cache_folder() -> Path:
+    """The folder numba caches this package's kernels in, as this process chose it
+    (:func:`configure_cache`)."""
+    import numba
+
     sources = Path(__file__).resolve().parent
     chosen = numba.config.CACHE_DIR or os.environ.get("NUMBA_CACHE_DIR")
-    folder = _numba_subfolder(Path(chosen), sources) if chosen else sources / "__pycache__"
-    drop_stale(folder, sources_digest(sources))
+    return _numba_subfolder(Path(chosen), sources) if chosen else sources / "__pycache__"
+
+
+def index_file(py_func) -> Path:
+    """numba's cache index of the kernel whose Python function is ``py_func`` (one of this
+    package's, ``cache=True``): it exists once a signature of the kernel is cached. numba's
+    naming: ``<module file>.<qualname>-<first line>.py<major><minor><abiflags>.nbi``."""
+    stem = Path(inspect.getfile(py_func)).stem
+    line = py_func.__code__.co_firstlineno
+    version = f"{sys.version_info[0]}{sys.version_info[1]}{getattr(sys, 'abiflags', '')}"
+    return cache_folder() / f"{stem}.{py_func.__qualname__}-{line}.py{version}.nbi"
+
+
+def _drop_stale_here(numba) -> None:
+    """:func:`drop_stale` on the folder numba caches this package's kernels in."""
+    drop_stale(cache_folder(), sources_digest(Path(__file__).resolve().parent))

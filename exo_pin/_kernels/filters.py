@@ -8,12 +8,12 @@ than numpy's BLAS, so the two agree to round-off); :func:`filtered_difference` i
 
 from __future__ import annotations
 
-from numba import njit
+from .jit import kernel
 
 __all__ = ["filter_step", "filtered_difference"]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def filter_step(G, Z, x, X):
     """One first-order-hold step of a state-variable filter, in place.
 
@@ -37,7 +37,7 @@ def filter_step(G, Z, x, X):
         Z[order, i] = Z[order + 1, i]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def filtered_difference(v, x_prev, x, a, c):
     """FilteredDifference.update in place: ``v = a v + c (x - x_prev)``, ``x_prev = x``."""
     for i in range(v.shape[0]):

@@ -10,6 +10,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .jit import kernel
+
 
 def human_grid(human) -> tuple[np.ndarray, np.ndarray, float] | None:
     """(poses (n, 9), velocities (n, 9), inverse spacing [1/s]) of a human sampled on a uniform
@@ -30,7 +32,7 @@ def human_grid(human) -> tuple[np.ndarray, np.ndarray, float] | None:
 HUMAN_ON_GRID = 1e-6
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def human_sample(HP, HV, inv_spacing, t, pose, vel):
     """exo_pin.human.HumanMotion.at(t) on its grid (HP, HV: poses and velocities (n, 9)), into
     pose, vel (9,): the stored row on the grid, else the same linear interpolation. Returns

@@ -50,6 +50,7 @@ from ..hydraulics.parameters import (
     ROW_VISC,
     ROW_XMIN,
 )
+from .jit import entry, kernel
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -72,7 +73,7 @@ def chamber_volumes(hp, j, x_L):
     )
 
 
-@njit(cache=True, nogil=True)
+@entry
 def moment_arms(hp, q, out):
     """:func:`exo_pin.hydraulics.moment_arm`: dx_L/dq [m/rad] at joint angles q [rad] (6,) into out (6,)."""
     for j in range(out.shape[0]):
@@ -92,7 +93,7 @@ def joint_damping(hp, j, h):
     return hp[ROW_VISC, j] * h * h
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def reduced_friction(hp, h, S, Fr):
     """``Fr = S_j^T diag(b_v h^2) S_j`` [N m s/rad] into Fr (k, k); h (6,) moment arms [m/rad],
     S (nv, k) a phase's velocity map, S_j its last six (joint) rows. Each term is formed
@@ -219,7 +220,7 @@ def split_chamber(V, P, void, Pv, beta):
     return Pv, V - c
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def hydraulic_rhs(hp, q, v, P1, P2, x_v, tau, P1_dot, P2_dot):
     """Cylinder torques and chamber pressure rates of the six joints (Eq. 27, Eq. 30).
 
@@ -238,7 +239,7 @@ def hydraulic_rhs(hp, q, v, P1, P2, x_v, tau, P1_dot, P2_dot):
         P1_dot[j], P2_dot[j] = pressure_rates(hp, j, V1, V2, Q1, Q2, h * v[j], P1[j], P2[j])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def cavitating_rhs(hp, q, v, P1, P2, x_v, void1, void2, tau, P1_dot, P2_dot, void1_dot, void2_dot):
     """:func:`hydraulic_rhs` with the chambers' void volumes void1, void2 [m^3] (6,): writes
     tau, P1_dot, P2_dot and the voids' rates void1_dot, void2_dot [m^3/s] (6,)
@@ -254,7 +255,7 @@ def cavitating_rhs(hp, q, v, P1, P2, x_v, void1, void2, tau, P1_dot, P2_dot, voi
         P2_dot[j], void2_dot[j] = chamber_rate(beta, V2, Qn2, void2[j])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def cavitation_step(hp, q, P1, P2, void1, void2):
     """In place, after an integration step: each chamber's (P, void) made consistent at joint
     angles q [rad] (6,) (``cavitation_split``): pressures >= P_v, voids >= 0."""
@@ -272,7 +273,7 @@ def cavitation_on(hp):
     return hp[ROW_CAVITATION, COL_CAVITATION_ON] != 0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def valve_rhs(hp, x_v, xdot_v, u, xdot_out, xddot_out):
     """Second-order valve (all (6,)): ``x_v'' = w^2 (sat(u) - x_v) - 2 zeta w x_v'`` [V/s^2]."""
     lim = hp[ROW_SCALARS, COL_U_LIMIT]

@@ -12,20 +12,21 @@ import math
 from numba import njit
 
 from . import planar as _kpl
+from .jit import entry, kernel
 from .linalg import row_dot
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True)
+@kernel
 def _frame_pose(H, out, k):
     out[3 * k] = H[0, 3]
     out[3 * k + 1] = H[1, 3]
     out[3 * k + 2] = math.atan2(H[1, 0], H[0, 0])
 
 
-@njit(cache=True)
+@kernel
 def _planar_jacobian(Jw, H, support, Jp):
     """Planar rows (vx, vy, wz) of a frame's LOCAL_WORLD_ALIGNED Jacobian, into Jp (3, nv).
 
@@ -57,7 +58,7 @@ def _frame_velocity(Jp, v, out, k):
         out[3 * k + r] = row_dot(Jp, r, v)
 
 
-@njit(cache=True)
+@kernel
 def interface_kinematics(Hb, Hl, Hr, Jw, support, v, Jh, e_pose, e_vel):
     """Poses x_e, velocities x_e' = J_hm v (9,) and planar Jacobians Jh (3, 3, nv) of the
     interaction frames back, l_cuff, r_cuff."""
@@ -68,7 +69,7 @@ def interface_kinematics(Hb, Hl, Hr, Jw, support, v, Jh, e_pose, e_vel):
         _frame_velocity(Jh[k], v, e_vel, k)
 
 
-@njit(cache=True)
+@kernel
 def spring_wrench(h_pose, h_vel, e_pose, e_vel, gains, has_damping, F):
     """Eq. 28: ``F = K (x_h - x_e) + B (x_h' - x_e')`` with angle differences wrapped to (-pi, pi].
 
@@ -84,7 +85,7 @@ def spring_wrench(h_pose, h_vel, e_pose, e_vel, gains, has_damping, F):
             F[i] += gains[1, i] * (h_vel[i] - e_vel[i])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def planar_interface_kinematics(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev, pose):
     """x_e (9,), x_e' = J_hm v (9,) and the planar Jacobians Jh (3, 3, nv) of back, l_cuff,
     r_cuff from the kinematic state KS (pose: scratch (5,))."""
@@ -98,7 +99,7 @@ def planar_interface_kinematics(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev, pose):
         _frame_velocity(Jh[k], v, ev, k)
 
 
-@njit(cache=True)
+@entry
 def interaction_state(Hb, Hl, Hr, wb, wl, wr, poses, velocities):
     """exo_pin.interface.exo_interaction_state's arithmetic: poses (x, y, atan2(R10, R00)) of
     back, l_cuff, r_cuff from their placements (4 x 4) into poses (9,), and the (vx, vy, wz)

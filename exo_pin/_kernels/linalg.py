@@ -18,6 +18,8 @@ import numpy as np
 from numba import njit, types
 from numba.np import linalg as _nblinalg  # numba's LAPACK binding (what np.linalg.solve calls)
 
+from .jit import kernel
+
 _nblinalg.ensure_lapack()  # scipy's LAPACK behind numba's helper
 # numba's own binding of ?gesv (the one np.linalg.solve calls): info(kind, n, nrhs, a, lda, ipiv, b, ldb)
 _F64P = types.CPointer(types.float64)
@@ -29,7 +31,7 @@ _KIND_D = ord("d")
 _F_INT = _nblinalg.F_INT_nptype
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def lapack_solve(A, b):
     """x (n,) = A^-1 b for A (n, n), b (n,) float64: ``numpy.linalg.solve`` as numba compiles
     it (LAPACK's dgesv on column-major copies; the same errors: LinAlgError for a non-finite
@@ -143,7 +145,7 @@ def forward_columns(L, rhs, J, X):
             X[i, c] *= inv
 
 
-@njit(cache=True)
+@kernel
 def kkt_solve(M, rhs, Jc, gamma, qdd, lam):
     """:func:`kkt_solve_ws` with its scratch allocated here."""
     n = M.shape[0]
@@ -163,7 +165,7 @@ def kkt_solve(M, rhs, Jc, gamma, qdd, lam):
     )
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def kkt_solve_ws(M, rhs, Jc, gamma, qdd, lam, L, X, y, A, b):
     """``[M -J^T; J 0][qdd; lam] = [rhs; -gamma]`` by the range-space method.
 
@@ -207,7 +209,7 @@ def kkt_solve_ws(M, rhs, Jc, gamma, qdd, lam, L, X, y, A, b):
     return OK
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def kkt_solve_force_ws(M, rhs, Jc, Jforce, gamma, qdd, lam, L, X, y, A, b):
     """``[M -J_f^T; J 0][qdd; lam] = [rhs; -gamma]``: the KKT system of a phase with sliding
     contacts, whose force Jacobian J_f differs from J_c on their normal rows

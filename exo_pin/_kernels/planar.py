@@ -45,6 +45,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .jit import kernel
+
 # Joint kinds (JI column 1).
 FIXED, PRISMATIC, REVOLUTE = 0, 1, 2
 # JT columns (T_COS, T_SIN: the placement rotation's R00, R10, i.e. cos and sin of T_TH).
@@ -61,7 +63,7 @@ C_COS, C_SIN, C_PX, C_PY, C_PZ, C_W, C_VX, C_VY, C_AX, C_AY, C_EX, C_EY = range(
 KS_COLUMNS = 12
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def forward(JT, JI, q, v, KS):
     """Forward kinematics with velocities (and drifts at q'' = 0) of every joint into KS (nj, 12).
 
@@ -123,7 +125,7 @@ def forward(JT, JI, q, v, KS):
         KS[i, C_EY] = ey
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def frame_pose(FT, FP, KS, f, out):
     """World pose of frame f into out (5,): x, y, z [m], cos, sin of its angle."""
     i = FP[f]
@@ -144,7 +146,7 @@ def frame_pose(FT, FP, KS, f, out):
         out[4] = s * ct + c * st
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _point(FT, FP, KS, f):
     i = FP[f]
     c = KS[i, C_COS]
@@ -154,7 +156,7 @@ def _point(FT, FP, KS, f):
     return KS[i, C_PX] + c * tx - s * ty, KS[i, C_PY] + s * tx + c * ty
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def point_jacobian(JI, KS, i, px, py, Jp):
     """Planar Jacobian (vx, vy, wz) of the world point (px, py) carried by joint i into Jp (3, nv)."""
     nv = Jp.shape[1]
@@ -175,20 +177,20 @@ def point_jacobian(JI, KS, i, px, py, Jp):
         j = JI[j, PARENT]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def frame_jacobian(JI, FT, FP, KS, f, Jp):
     """Planar Jacobian of frame f (rows 0, 1, 5 of the LWA frame Jacobian) into Jp (3, nv)."""
     px, py = _point(FT, FP, KS, f)
     point_jacobian(JI, KS, FP[f], px, py, Jp)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _point_velocity(KS, i, px, py):
     w = KS[i, C_W]
     return KS[i, C_VX] - w * (py - KS[i, C_PY]), KS[i, C_VY] + w * (px - KS[i, C_PX])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def frame_jacobian_dot(JI, FT, FP, KS, f, Jd):
     """Time derivative of frame f's planar LWA Jacobian along v into Jd (3, nv)."""
     nv = Jd.shape[1]
@@ -212,7 +214,7 @@ def frame_jacobian_dot(JI, FT, FP, KS, f, Jd):
         j = JI[j, PARENT]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def frame_drift(FT, FP, KS, f, out):
     """Classical drift J' v of frame f (vx', vy', wz' at q'' = 0) into out (3,)."""
     i = FP[f]
@@ -224,7 +226,7 @@ def frame_drift(FT, FP, KS, f, out):
     out[2] = 0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _com(JT, KS, i):
     c = KS[i, C_COS]
     s = KS[i, C_SIN]
@@ -233,7 +235,7 @@ def _com(JT, KS, i):
     return KS[i, C_PX] + c * cx - s * cy, KS[i, C_PY] + s * cx + c * cy
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _motion(JI, KS, j, ox, oy):
     """Motion subspace (vx, vy, w) of joint j about the point (ox, oy): the velocity of the
     body point at o and the angular rate per unit joint rate."""
@@ -242,7 +244,7 @@ def _motion(JI, KS, j, ox, oy):
     return KS[j, C_EX], KS[j, C_EY], 0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def mass_matrix(JT, JI, KS, M, work):
     """Joint-space inertia M (nv, nv), both triangles (Eq. 2), by the composite-rigid-body
     algorithm in the plane: with each subtree's composite inertia I_c about a point o (the
@@ -297,7 +299,7 @@ def mass_matrix(JT, JI, KS, M, work):
             i = JI[i, PARENT]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def bias_terms(JT, JI, KS, nle, G, work):
     """Nonlinear effects nle = C v + G (RNEA at q'' = 0) and gravity G (nv,), in O(nj): each
     body's force ``m (a_c - g)`` (resp. ``-m g``) at its centre of mass, summed over subtrees
@@ -349,7 +351,7 @@ def bias_terms(JT, JI, KS, nle, G, work):
             G[k] = ex * acc[j, 3] + ey * acc[j, 4]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def coriolis_matrix(JT, JI, KS, C):
     """The Christoffel-consistent Coriolis matrix ``C = sum_b m_b J_c,b^T J_c,b'`` (nv, nv)
     (``C v = nle - G``, ``M' = C + C^T``). KS from :func:`forward` at (q, v)."""
@@ -398,7 +400,7 @@ def coriolis_matrix(JT, JI, KS, C):
 
 
 # ----------------------------------------------------------------------------- composites
-@njit(cache=True, nogil=True)
+@kernel
 def spatial_rows(JI, FT, FP, KS, f, J6, Jd6, with_dot):
     """Frame f's 6 x nv LWA Jacobian (and its time variation) as Pinocchio lays them out:
     rows vx, vy, wz from the planar kernel, rows vz, wx, wy zero (planar motion)."""

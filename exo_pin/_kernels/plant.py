@@ -33,6 +33,7 @@ from .interface import (
     planar_interface_kinematics,
     spring_wrench,
 )
+from .jit import entry, kernel
 from .linalg import OK, kkt_solve_force_ws, kkt_solve_ws, nan_max, row_dot
 
 # Status codes of the stages: OK, NON_FINITE, and the KKT solve's NOT_PD = 2, SINGULAR = 3
@@ -163,7 +164,7 @@ def void_offset(nv, si):
     return 2 * nv + 12 + (12 if si[I_VALVE] != 0 else 0)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def cavitation_update(hp, x, nv, si):
     """After an RK4 step: the chambers' (P, void) of state x made consistent in place
     (:func:`exo_pin._kernels.hydraulics.cavitation_step`); nothing without cavitation."""
@@ -175,7 +176,7 @@ def cavitation_update(hp, x, nv, si):
 
 
 # ----------------------------------------------------------------------------- RK4
-@njit(cache=True)
+@kernel
 def rk4_update(x0, K, stage, dt, out):
     """The state after RK4 stage ``stage`` (0..3): x0 + c K[stage] for the next stage's
     evaluation (c = dt/2, dt/2, dt), or after stage 3 the step's result
@@ -195,7 +196,7 @@ def rk4_update(x0, K, stage, dt, out):
 
 
 # ----------------------------------------------------------------------------- stage parts
-@njit(cache=True, nogil=True)
+@kernel
 def actuation(hp, xs, u, nv, valve_dynamics, tau, dx, si):
     """The cylinders' part of a stage at xs: the chambers' (valve's, voids') derivatives into
     dx, joint torques [N m] into tau (6,). 0.0, or NaN when a torque is not finite."""
@@ -217,7 +218,7 @@ def actuation(hp, xs, u, nv, valve_dynamics, tau, dx, si):
     return nan_sum(tau, 6)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def actuated_force(B, tau, nle, rhs):
     """rhs (nv,) = B tau - nle: the actuators' generalized force less the bias terms."""
     for i in range(rhs.shape[0]):
@@ -250,7 +251,7 @@ def interface_force(h_pose, h_vel, ep, ev, Jh, gains, si, F, rhs):
 # and velocities at t, t + dt/2 and t + dt (rows pose, velocity per time).
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _planar_row(r):
     if r == 0:
         return 0
@@ -261,7 +262,7 @@ def _planar_row(r):
     return -1
 
 
-@njit(cache=True, nogil=True)
+@entry
 def planar_supported(si):
     """True when every locked row is in the plane (vx, vy, wz)."""
     m = si[I_M]
@@ -271,7 +272,7 @@ def planar_supported(si):
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def stage_views(W, si, nv, nj):
     """Views of W's blocks for :func:`_stage_core` ((hp, B, gains, aux, friction, wearer), and
     the work arrays in its scratch block): made once per compiled call (about 0.5 us)."""
@@ -317,7 +318,7 @@ def stage_views(W, si, nv, nj):
     return consts, (M, nle, G, rhs, ev, Jh, Jc, gamma, Jf, af, pose, work, L, X, y, A, b, Jforce)
 
 
-@njit(cache=True, nogil=True)
+@entry
 def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
     """The plant's state derivative at xs into K[row] on the planar kernel (as
     :func:`plant_stage`, without the RK4 update). Returns OK, NON_FINITE, NOT_PD or SINGULAR."""
@@ -433,14 +434,14 @@ def planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0,
     return OK, -1
 
 
-@njit(cache=True, nogil=True)
+@entry
 def planar_interaction(q, v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
     """The interface wrench at (q, v) (Plant.interaction): out (27,) = F_hm, x_e, x_e' (9 each)."""
     _kpl.forward(JT, JI, q, v, KS)
     _interaction_here(v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _interaction_here(v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
     """:func:`planar_interaction` with KS already at (q, v)."""
     nv = v.shape[0]
@@ -450,7 +451,7 @@ def _interaction_here(v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
     spring_wrench(h_pose, h_vel, out[9:18], out[18:27], gains, si[I_DAMPED] != 0, out[0:9])
 
 
-@njit(cache=True, nogil=True)
+@entry
 def planar_constraint_residual(q, v, T0, T1, JT, JI, FT, FP, KS, fr, si, out):
     """:func:`constraint_residual` on the planar kernel: T0, T1 the contacts' target placements
     (4 x 4). Writes out = (max |r|, max |J_c v|); False for a target rotation not about z."""
@@ -516,7 +517,7 @@ def planar_sim_step(
     )  # fmt: skip
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def planar_sim_step_in(
     x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, out, JT, JI, FT, FP, KS, fr, W, si, K, xs,
     aux0, info, F27, views, extras,
@@ -573,7 +574,7 @@ def planar_sim_step_in(
     return OK, -1
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def planar_rk4_sampled(x, u, t, dt, Hh, HP, HV, inv_spacing, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
     """:func:`planar_rk4` with the human at t, t + dt/2, t + dt from its grid into Hh rows 0..5
     (:func:`human_sample`). Returns (HUMAN_OUT_OF_RANGE, -1) outside it."""

@@ -1,0 +1,127 @@
+"""The cold start's two mechanisms (exo_pin._kernels.jit, exo_pin._kernels.precompile):
+kernels compiled without wrappers (a Python call goes to a twin, the same bits), and the
+compiled loop's kernels compiled by a helper process on the second core. The helper's
+signatures must be the loop's (else it compiles kernels no one loads); kernels the helper
+compiled must give the same run, bit for bit."""
+
+from __future__ import annotations
+
+import os
+import runpy
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from exo_pin._kernels import precompile
+from exo_pin._kernels._loop_signatures import SIGNATURES
+from exo_pin._kernels.cache import index_file
+from exo_pin._kernels.jit import KernelDispatcher, entry, kernel
+from exo_pin.results import SimulationLog
+from exo_pin.scenarios import build_run, load_scenario
+from exo_pin.sim import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+
+
+def _run(name: str, duration: float):
+    scenario = load_scenario(SCENARIOS / f"{name}.toml").with_times(duration)
+    built = build_run(scenario, "FARC+C2")
+    return simulate(built.plant, built.controller, built.x0, built.options)
+
+
+@kernel
+def _scaled_sum(x, out):
+    s = 0.0
+    for i in range(x.shape[0]):
+        out[i] = 2.0 * x[i]
+        s += x[i] / 3.0
+    return s
+
+
+@entry
+def _through_kernel(x, out):
+    return _scaled_sum(x, out)
+
+
+def test_a_kernel_called_from_python_goes_to_its_twin_with_the_same_bits():
+    assert isinstance(_scaled_sum, KernelDispatcher)
+    assert _scaled_sum.targetoptions["no_cpython_wrapper"] is True
+    x = np.random.default_rng(3).normal(size=7)
+    out_kernel, out_twin = np.empty(7), np.empty(7)
+    s_kernel = _through_kernel(x, out_kernel)  # the wrapper-less kernel, inside a jitted caller
+    s_twin = _scaled_sum(x, out_twin)  # from Python: the twin
+    assert s_kernel == s_twin and np.array_equal(out_kernel, out_twin)
+    assert s_twin == _scaled_sum.py_func(x, np.empty(7))  # and the plain Python function agrees here
+    twin = _scaled_sum.twin
+    assert twin.py_func.__qualname__ == "_scaled_sum__py", "the twin needs its own cache files"
+    assert twin.targetoptions.get("no_cpython_wrapper") is None
+    assert len(twin.signatures) == 1
+
+
+def test_after_a_run_the_cache_holds_the_helpers_share_and_no_helper_starts():
+    for name in ("set2_lsp", "set2_dsp"):
+        assert _run(name, 0.002).log.n > 0
+    for name in (*precompile.HELPER_SHARE, *precompile.MAIN_SHARE, "loop:run_steps"):
+        index = index_file(precompile._dispatcher(name).py_func)
+        assert index.is_file(), f"{name}: no cache index at {index} after a run"
+    assert precompile._missing(precompile.HELPER_SHARE) == []
+    assert precompile.start() is False, "everything is compiled: no helper should start"
+
+
+def test_the_helper_is_off_with_the_switch(monkeypatch):
+    monkeypatch.setenv("EXO_PIN_PRECOMPILE", "0")
+    assert precompile.start() is False
+    precompile.finish()  # no helper: nothing to wait for
+
+
+@pytest.mark.slow
+def test_kernels_the_helper_compiled_give_the_same_run(tmp_path):
+    """A fresh cache: the helper compiles its share into it; the signatures a run then compiles
+    are the recorded ones; a run that loads those kernels (EXO_PIN_PRECOMPILE=0: no other
+    helper) logs what this process's run logs, every signal bit for bit."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "EXO_PIN_PRECOMPILE": "0"}
+    helper = subprocess.run(
+        [sys.executable, "-m", "exo_pin._kernels.precompile"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert helper.returncode == 0, helper.stderr[-2000:]
+    check = subprocess.run(
+        [sys.executable, "-c", "from exo_pin._kernels import precompile as p; print(len(p._missing(p.HELPER_SHARE)))"],
+        env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert check.stdout.strip() == "0", (
+        f"the helper left kernels out of the cache: {check.stdout} {check.stderr[-500:]}"
+    )
+    # the signatures the loop compiles now (LSP and DSP runs in a process that loads the
+    # helper's share and compiles the rest) are the recorded ones
+    recorded = subprocess.run(
+        [sys.executable, "-m", "exo_pin._kernels.precompile", "--record", str(tmp_path / "signatures.py")],
+        env=env, capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert recorded.returncode == 0, recorded.stderr[-2000:]
+    now = runpy.run_path(str(tmp_path / "signatures.py"))["SIGNATURES"]
+    for name, sigs in SIGNATURES.items():
+        assert now.get(name) == sigs, (
+            f"{name}: the compiled loop compiles {now.get(name)}, exo_pin/_kernels/_loop_signatures.py records "
+            f"{sigs}; run `python -m exo_pin._kernels.precompile --record`"
+        )
+    out = tmp_path / "run"
+    code = "import sys; from exo_pin.cli import main; sys.exit(main(sys.argv[1:]))"
+    done = subprocess.run(
+        [sys.executable, "-c", code, "run", "set2_lsp", "--controller", "FARC+C2", "--set", "duration_s=0.05",
+         "--out", str(out), "--no-progress"],
+        env=env, capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    theirs = SimulationLog.load_npz(out / "log_FARC_C2.npz")
+    ours = _run("set2_lsp", 0.05).log
+    assert theirs.n == ours.n and theirs.names == ours.names
+    for key in ours.names:
+        np.testing.assert_array_equal(theirs[key], ours[key], err_msg=f"log signal {key}")
