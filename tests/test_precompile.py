@@ -80,9 +80,9 @@ def test_the_helper_is_off_with_the_switch(monkeypatch):
 
 @pytest.mark.slow
 def test_kernels_the_helper_compiled_give_the_same_run(tmp_path):
-    """A fresh cache: the helper compiles its share into it; the signatures a run then compiles
-    are the recorded ones; a run that loads those kernels (EXO_PIN_PRECOMPILE=0: no other
-    helper) logs what this process's run logs, every signal bit for bit."""
+    """A fresh cache: the helper compiles its share into it; runs that load those kernels
+    (EXO_PIN_PRECOMPILE=0: no other helper) compile the recorded signatures and log what this
+    process's run logs, every signal bit for bit."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "EXO_PIN_PRECOMPILE": "0"}
     helper = subprocess.run(
         [sys.executable, "-m", "exo_pin._kernels.precompile"],
@@ -99,29 +99,25 @@ def test_kernels_the_helper_compiled_give_the_same_run(tmp_path):
     assert check.stdout.strip() == "0", (
         f"the helper left kernels out of the cache: {check.stdout} {check.stderr[-500:]}"
     )
-    # the signatures the loop compiles now (LSP and DSP runs in a process that loads the
-    # helper's share and compiles the rest) are the recorded ones
+    # LSP and DSP runs in a process that loads the helper's share from that cache and compiles
+    # the rest: the signatures it compiles or loads are the recorded ones, and its LSP log is
+    # this process's, bit for bit
+    scratch = tmp_path / "runs"
     recorded = subprocess.run(
-        [sys.executable, "-m", "exo_pin._kernels.precompile", "--record", str(tmp_path / "signatures.py")],
+        [sys.executable, "-m", "exo_pin._kernels.precompile", "--record-here", str(tmp_path / "signatures.py"),
+         str(scratch)],
         env=env, capture_output=True, text=True, timeout=900,
     )  # fmt: skip
     assert recorded.returncode == 0, recorded.stderr[-2000:]
     now = runpy.run_path(str(tmp_path / "signatures.py"))["SIGNATURES"]
+    assert set(now) == set(SIGNATURES)
     for name, sigs in SIGNATURES.items():
-        assert now.get(name) == sigs, (
-            f"{name}: the compiled loop compiles {now.get(name)}, exo_pin/_kernels/_loop_signatures.py records "
+        assert now[name] == sigs, (
+            f"{name}: the compiled loop compiles {now[name]}, exo_pin/_kernels/_loop_signatures.py records "
             f"{sigs}; run `python -m exo_pin._kernels.precompile --record`"
         )
-    out = tmp_path / "run"
-    code = "import sys; from exo_pin.cli import main; sys.exit(main(sys.argv[1:]))"
-    done = subprocess.run(
-        [sys.executable, "-c", code, "run", "set2_lsp", "--controller", "FARC+C2", "--set", "duration_s=0.05",
-         "--out", str(out), "--no-progress"],
-        env=env, capture_output=True, text=True, timeout=900,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr[-2000:]
-    theirs = SimulationLog.load_npz(out / "log_FARC_C2.npz")
-    ours = _run("set2_lsp", 0.05).log
+    theirs = SimulationLog.load_npz(scratch / "set2_lsp" / "log_FARC_C2.npz")
+    ours = _run("set2_lsp", 0.01).log
     assert theirs.n == ours.n and theirs.names == ours.names
     for key in ours.names:
         np.testing.assert_array_equal(theirs[key], ours[key], err_msg=f"log signal {key}")

@@ -4,12 +4,8 @@ Written by ``python -m exo_pin._kernels.precompile --record`` after a run; do no
 """
 
 SIGNATURES = {
-    "allocation:inverse_equilibrated": ("(Array(float64, 2, 'C', False, aligned=True),)",),
     "allocation:solve_stacked": (
         "(Array(float64, 2, 'C', False, aligned=True), Array(float64, 2, 'C', False, aligned=True), Array(float64, 1, 'C', False, aligned=True), Array(float64, 1, 'C', False, aligned=True))",
-    ),
-    "linalg:lapack_solve": (
-        "(Array(float64, 2, 'C', False, aligned=True), Array(float64, 1, 'C', False, aligned=True))",
     ),
     "arc:_project": (
         "(Array(float64, 1, 'C', False, aligned=True), Array(float64, 1, 'C', False, aligned=True), Array(float64, 1, 'C', False, aligned=True), Array(float64, 1, 'C', False, aligned=True), Array(float64, 1, 'C', False, aligned=True), float64)",

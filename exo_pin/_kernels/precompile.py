@@ -37,12 +37,12 @@ from .cache import index_file
 
 __all__ = ["HELPER_SHARE", "MAIN_SHARE", "finish", "start"]
 
-# The helper's share, in the order it compiles them (C2's allocation leaves first: this
-# process's share calls them).
+# The helper's share, in the order it compiles them (C2's allocation first: this process's
+# share calls it), with what they call. Only kernels that this process's share or the loop's
+# kernel call directly: numba loads exactly those from the cache (their callees come inside
+# them), which is also what makes their signatures observable to --record.
 HELPER_SHARE = (
-    "allocation:inverse_equilibrated",
     "allocation:solve_stacked",
-    "linalg:lapack_solve",
     "arc:_project",
     "arc:arc_after_allocation",
     "arc:_double_support_rows",
