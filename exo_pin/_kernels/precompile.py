@@ -4,12 +4,12 @@ numba compiles in one process, under one lock. A cold ``exo-pin run`` of a built
 spends nearly all its time compiling the compiled loop's call tree (benchmarks/README.md, item
 4). :func:`start` launches a helper process (``python -m exo_pin._kernels.precompile``) that
 compiles one share of the tree, :data:`HELPER_SHARE`: the plant's simulator step, FARC's update
-and differentiator, the leaves of C2's allocation. It writes them into numba's
-on-disk cache while this process goes on with the run's set-up, which compiles the reduced
-model. :func:`finish`, called just before the loop's kernel compiles, compiles this process's
-share, :data:`MAIN_SHARE` (the cascade's tick, whose C2 part calls that reduced model, and the
-log row), then waits for the helper. numba then compiles the loop's kernel and loads the helper's share from
-the cache.
+and differentiator, C2's allocation. It writes them into numba's on-disk cache while this
+process goes on with the run's set-up, which compiles the reduced model. :func:`finish`,
+called just before the loop's kernel compiles, compiles this process's share,
+:data:`MAIN_SHARE` (the cascade's tick, whose C2 part calls that reduced model, and the log
+row), then waits for the helper. numba then compiles the loop's kernel and loads the helper's
+share from the cache.
 
 Nothing depends on the helper. If it fails, is slow (it gets :data:`HELPER_TIMEOUT_S`) or is
 not started (a warm cache, or ``EXO_PIN_PRECOMPILE=0``), this process compiles what is missing
@@ -17,10 +17,11 @@ itself, as without this module. The results do not depend on which process compi
 both compile the same source with the same options.
 
 The signatures are those the compiled loop compiles for the packaged plant and the built-in
-cascades (one loop kernel for all of them; ``_loop_signatures.py``, written by
-``python -m exo_pin._kernels.precompile --record`` after a run; tests/test_precompile.py checks
-that a run compiles exactly those). A signature that no longer matches costs time, never a
-result: the helper then compiles a kernel no one loads.
+cascades (one loop kernel for all of them): ``_loop_signatures.py``, written by ``python -m
+exo_pin._kernels.precompile --record`` (LSP and DSP FARC+C2 runs in a fresh cache);
+tests/test_precompile.py checks that runs against the helper's cache compile exactly those. A
+signature that no longer matches costs time, never a result: the helper then compiles a
+kernel no one loads.
 """
 
 from __future__ import annotations
