@@ -127,8 +127,7 @@ def finish() -> None:
     helper, _helper = _helper, None
     if helper is None:
         return
-    for dispatcher, sig in _missing(MAIN_SHARE):
-        dispatcher.compile(sig)
+    _compile_share(MAIN_SHARE)
     try:
         helper.wait(timeout=HELPER_TIMEOUT_S)
     except subprocess.TimeoutExpired:
