@@ -1,20 +1,21 @@
 """A scratch arena for the controller tick's temporaries: no heap allocation per tick.
 
 The built-in controllers' kernels (C2's tick and the reduced model it builds, FARC's update)
-need about eighty small temporary arrays per sample. Allocated with ``np.empty`` they cost a
-``malloc``, a ``free`` and their reference counting each, about a tenth of a closed-loop
-step (benchmarks/README.md). Their ``*_ws`` forms take them from an arena instead: one
-preallocated float64 buffer ``ws`` and a cursor ``pos`` (int64 (1,)); :func:`take` hands out
-the next ``n`` entries as a view and advances the cursor. The caller of a sample resets the
-cursor (:func:`reset`) and every temporary of that sample lives until the next reset, so a
-view returned by a callee stays valid in its caller. The arithmetic is the same as with
-``np.empty``: the tick's results are the same bits.
+need about eighty small temporary arrays per sample, which ``np.empty`` would take from the
+heap (a ``malloc`` and a ``free`` each, every tick). Their ``*_ws`` forms take them from an
+arena instead: one preallocated float64 buffer ``ws`` and a cursor ``pos`` (int64 (1,));
+:func:`take` hands out the next ``n`` entries as a view and advances the cursor. The caller
+of a sample resets the cursor (:func:`reset`) and every temporary of that sample lives until
+the next reset, so a view returned by a callee stays valid in its caller. The arithmetic is
+the same as with ``np.empty``: the tick's results are the same bits. (The tick's time
+measured the same within the noise: glibc's allocator is fast; benchmarks/README.md, "What
+would come next".)
 
 An arena too small for a sample raises ``MemoryError`` (never a write past its end).
-:func:`make_arena` (Python) and :func:`arena` (a kernel) make one; :func:`tick_arena_size` entries hold any sample of C2 or FARC on a
-model with nv coordinates and nj joints, with a margin (measured for the packaged model,
-nv = 9: C2's tick takes 1 227 entries in LSP and 1 229 in DSP, FARC's update 143-146, of
-6 860; tests/test_scratch.py).
+:func:`make_arena` (Python) and :func:`arena` (a kernel) make one; :func:`tick_arena_size`
+entries hold any sample of C2 or FARC on a model with nv coordinates and nj joints, with a
+margin (measured for the packaged model, nv = 9: C2's tick takes 1 227 entries in LSP and
+1 229 in DSP, FARC's update 143-146, of 6 860; tests/test_scratch.py).
 """
 
 from __future__ import annotations
