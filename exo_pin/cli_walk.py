@@ -86,6 +86,16 @@ def add_walk_arguments(parser: argparse.ArgumentParser) -> None:
         "MU",
         "Coulomb friction coefficient of the ground (default 0.8)",
     )
+    cli_guard.number_option(
+        parser,
+        "--pendulum-height",
+        cli_guard.nonnegative_float,
+        None,
+        "M",
+        "the wearer's hip moves as a linear inverted pendulum of this centre-of-mass height [m] on the "
+        "wearer's centre of pressure (default 0: at the gait's pace, midway between the feet in double "
+        "support; docs/walk.md)",
+    )
     cli_guard.add_walk_load_options(parser)
     parser.add_argument(
         "--html", metavar="FILE", default=None, help="also export the walk as a self-contained HTML page"
@@ -159,6 +169,7 @@ def walk_parameters(args: argparse.Namespace) -> WalkParameters:
         payload_mass=args.payload,
         payload_known=not args.payload_unknown,
         log_rate=args.log_rate,
+        pendulum_height=args.pendulum_height,
     )
     cadence = args.cadence if args.walk_speed is None else params.pattern.cadence
     cli_guard.check_walk_options(args.steps, cadence, params.pattern, params.dt)

@@ -63,6 +63,12 @@ class WalkingPattern:
             ``start_fraction`` and reaches the gait's pace over this time [s] (the gait's clock
             runs at the rate ``smoothstep5(t / start_ramp)``, zero rate and acceleration at
             t = 0; the walk is ``start_ramp / 2`` longer). 0 (default): the walk starts at pace.
+        pendulum_height: beyond the clinical gait: the height [m] of the wearer's centre of
+            mass in a linear inverted pendulum that moves the hip forward
+            (:class:`~exo_pin.human.WalkingMotion`, step 2): the hip accelerates away from the
+            wearer's centre of pressure on the foot plates (:meth:`wearer_support`) as
+            ``x'' = g / pendulum_height (x - p)``. 0 (default): the hip moves forward at the
+            clock's pace, midway between the feet at the middle of each double support.
     """
 
     steps: int = 6
@@ -79,6 +85,7 @@ class WalkingPattern:
     start_fraction: float = 0.80
     tail_fraction: float = 0.10
     start_ramp: float = 0.0
+    pendulum_height: float = 0.0
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, (int, np.integer)) or self.steps < 1:
@@ -120,6 +127,10 @@ class WalkingPattern:
         if x < 0.0:
             raise ParameterError(f"WalkingPattern.start_ramp: expected a time >= 0 [s], got {x!r}")
         object.__setattr__(self, "start_ramp", x)
+        x = finite_number("WalkingPattern.pendulum_height", self.pendulum_height)
+        if x < 0.0:
+            raise ParameterError(f"WalkingPattern.pendulum_height: expected a height >= 0 [m], got {x!r}")
+        object.__setattr__(self, "pendulum_height", x)
 
     @classmethod
     def at_speed(cls, speed: float, walk_ratio: float = WALK_RATIO, **fields) -> WalkingPattern:
@@ -153,6 +164,35 @@ class WalkingPattern:
         u = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
         ramp = T * u**4 * (u * (u - 3.0) + 2.5)  # the integral of smoothstep5 (u^6 - 3 u^5 + 5/2 u^4)
         return np.where(u < 1.0, ramp, np.asarray(t, dtype=float) - 0.5 * T)
+
+    def wearer_support(self, sigma_r, soles) -> tuple[np.ndarray, np.ndarray]:
+        """How the wearer stands on the plates at the right foot's stride fractions
+        ``sigma_r`` (array): the left plate's share of the wearer's load [-] and each plate's
+        centre of pressure along its sole from the sole origin [m] (n, 2), for ``soles`` the
+        (heel x, toe x) of the (left, right) soles [m]. A single support's foot carries all of
+        it; over a double support the load passes from the trailing to the leading foot as
+        ``1 - (1 - u)^2`` of its fraction u. The centre of pressure is at the heel point while
+        the foot pivots on its heel, rolls from the heel to the toe point over foot flat and is
+        at the toe point while the foot pivots on its toe (in swing: mid-sole, unloaded).
+        :class:`~exo_pin.human.wearer.WearerLoad` scales the shares by the wearer's weight."""
+        D, ff, ho, to = self.double_support, self.foot_flat, self.heel_off, self.stance_fraction
+        sigma_r = np.asarray(sigma_r, dtype=float)
+        f_r = sigma_r - np.floor(sigma_r)  # the right foot's stride fraction
+        half = f_r % 0.5  # the leading foot's: double support [0, D), single support [D, 1/2)
+        double = half < D
+        u = np.clip(half / D, 0.0, 1.0)
+        lead = 1.0 - (1.0 - u) ** 2
+        right_leads = f_r < 0.5  # the right heel struck last
+        left_share = np.where(
+            double, np.where(right_leads, 1.0 - lead, lead), np.where(right_leads, 0.0, 1.0)
+        )
+        cop = np.empty((sigma_r.shape[0], 2))
+        for k, (x_h, x_t) in enumerate(soles):
+            sigma = sigma_r - 0.5 if k == 0 else sigma_r
+            f = sigma - np.floor(sigma)
+            roll = np.clip((f - ff) / (ho - ff), 0.0, 1.0)  # heel pivot 0, foot flat 0..1, toe pivot 1
+            cop[:, k] = np.where(f < to, x_h + (x_t - x_h) * roll, 0.5 * (x_h + x_t))
+        return left_share, cop
 
     @property
     def standing_window(self) -> tuple[float, float]:

@@ -129,7 +129,10 @@ class WalkingMotion(GridMotion):
        (``y_ankle`` with the clinical foot resting on its heel or toe)
        (the flat-foot leg's in single support, bridged across double support by a cubic
        Hermite matching value and slope), lowered by the constant that keeps every knee at least
-       ``min_knee_flexion`` bent over the whole walk (bisection).
+       ``min_knee_flexion`` bent over the whole walk (bisection). With
+       ``pattern.pendulum_height`` > 0 the hip's x is instead a linear inverted pendulum on the
+       wearer's centre of pressure (:func:`_pendulum_offset`; the swing foot is still carried
+       from the hip at the gait's pace).
     3. Joints. Each leg's planar two-link inverse kinematics from the hip to its ankle
        (knee forward) gives the thigh and shank angles, so the foot poses of step 1 hold
        exactly; ``q = [left sole pose, q1..q6]`` follows from the link angles (see
@@ -229,13 +232,15 @@ class WalkingMotion(GridMotion):
         sigma_r = pattern.start_fraction + pattern.clock(t) / T
         sigma_l = sigma_r - 0.5
 
+        offset = _pendulum_offset(pattern, geo, h) if pattern.pendulum_height > 0.0 else None
+
         def clinical_hip(s):  # the swing foot is carried from the clinical pelvis height
             return _pelvis(pattern, gait, geo, s, 0.0)
 
         feet = [
             _foot(pattern, gait, geo, sigma, k, clinical_hip) for k, sigma in enumerate((sigma_l, sigma_r))
         ]
-        hip0 = _pelvis(pattern, gait, geo, sigma_r, 0.0)
+        hip0 = _pelvis(pattern, gait, geo, sigma_r, 0.0, offset)
         # The pelvis height holds the knee flexion over a whole stride even when the walk is
         # shorter (one step from standing is 0.3 strides): a short walk starts in the pose a
         # long one starts in. A walk of a stride or more covers every phase of the gait itself.
@@ -245,7 +250,7 @@ class WalkingMotion(GridMotion):
             feet_x = [
                 _foot(pattern, gait, geo, s, k, clinical_hip) for k, s in enumerate((sigma_x - 0.5, sigma_x))
             ]
-            sized.append((_pelvis(pattern, gait, geo, sigma_x, 0.0), feet_x))
+            sized.append((_pelvis(pattern, gait, geo, sigma_x, 0.0, offset), feet_x))
 
         def min_flexion(drop: float) -> float:
             """Smallest knee flexion [rad] of either leg over the walk, and over a whole stride
@@ -355,8 +360,11 @@ def _clinical_leg(gait: GaitReference, s):
     return a["hip"].q, a["knee"].q, a["ankle"].q
 
 
-def _pelvis(pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, sigma_r, drop: float):
-    """Hip point (x, y) [m], arrays like sigma_r (the right-foot clock)."""
+def _pelvis(
+    pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, sigma_r, drop: float, offset=None
+):
+    """Hip point (x, y) [m], arrays like sigma_r (the right-foot clock); ``offset``: a function of
+    sigma_r added to x (:func:`_pendulum_offset`), or None."""
     sigma_r = np.asarray(sigma_r, dtype=float)
     L, D = pattern.step_length, pattern.double_support
     x = 2.0 * L * (sigma_r - 1.0 - 0.5 * D) + 0.5 * L
@@ -373,7 +381,58 @@ def _pelvis(pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, sigm
     u = g[bridge] / D
     u2, u3 = u * u, u * u * u
     y[bridge] = (2 * u3 - 3 * u2 + 1) * h0 + (u3 - 2 * u2 + u) * d0 + (-2 * u3 + 3 * u2) * h1 + (u3 - u2) * d1
+    if offset is not None:
+        x = x + offset(sigma_r)
     return x, y - drop
+
+
+#: Gravity of the wearer's pendulum [m/s^2] and how far past the walk's end its centre of
+#: pressure is continued [s] (the divergent component's backward integral forgets the horizon
+#: as exp(-omega t): at 4 s and omega ~ 3.3 rad/s, 2e-6 of it).
+_GRAVITY, _PENDULUM_HORIZON = 9.81, 4.0
+
+
+def _pendulum_offset(pattern: WalkingPattern, geo: LegGeometry, h: float):
+    """The hip's forward offset [m] from the gait's pace (:func:`_pelvis` without it), as a
+    function of the right-foot clock sigma_r, for a linear inverted pendulum of height
+    ``pattern.pendulum_height`` driven by the wearer's centre of pressure
+    (:meth:`WalkingPattern.wearer_support` on the footprints of :func:`_foot`):
+    ``x'' = omega^2 (x - p)``, omega^2 = g / height (Kajita et al., "The 3D linear inverted
+    pendulum mode", IROS 2001). Its bounded solution comes from the divergent component of
+    motion xi = x + x'/omega (Englsberger, Ott and Albu-Schaeffer, IEEE T-RO 31(2), 2015):
+    ``xi' = omega (xi - p)`` integrated backward from past the walk's end (p continued on the
+    gait's clock for :data:`_PENDULUM_HORIZON`), then ``x' = omega (xi - x)`` forward from
+    ``x(0) = xi(0)``, at rest (the start ramp holds p still at t = 0, so x(0) is p(0) to
+    ~1e-5 m); both steps exact for p piecewise constant at the midpoints of a grid of spacing
+    ``h`` [s]. The offset is interpolated linearly in sigma_r between the grid's points."""
+    from scipy.signal import lfilter
+
+    te = np.arange(round((pattern.duration + _PENDULUM_HORIZON) / h) + 1) * h
+    sigma_r = pattern.start_fraction + pattern.clock(te) / pattern.stride_time
+    left, cop = pattern.wearer_support(sigma_r, ((geo.heel, geo.toe), (geo.heel, geo.toe)))
+    L = pattern.step_length
+    p = np.zeros_like(te)
+    for k, (share, sigma) in enumerate(((left, sigma_r - 0.5), (1.0 - left, sigma_r))):
+        X = 2.0 * L * np.floor(sigma) - (L if k == 1 else 0.0)  # the stance's footprint (_foot)
+        p += share * (X + cop[:, k])
+    D = pattern.double_support
+    x_pace = 2.0 * L * (sigma_r - 1.0 - 0.5 * D) + 0.5 * L  # _pelvis's x
+    a = math.exp(-math.sqrt(_GRAVITY / pattern.pendulum_height) * h)
+    pm = 0.5 * (p[1:] + p[:-1])
+    xi = np.empty_like(p)
+    xi[-1] = p[-1]
+    xi[:-1] = lfilter([1.0 - a], [1.0, -a], pm[::-1], zi=[a * p[-1]])[0][::-1]
+    xm = 0.5 * (xi[1:] + xi[:-1])
+    x = np.empty_like(p)
+    x[0] = xi[0]
+    x[1:] = lfilter([1.0 - a], [1.0, -a], xm, zi=[a * xi[0]])[0]
+    dx = x - x_pace
+    grid = np.maximum.accumulate(sigma_r)
+
+    def offset(s):
+        return np.interp(np.asarray(s, dtype=float), grid, dx)
+
+    return offset
 
 
 def _clinical_height(gait: GaitReference, geo: LegGeometry, s):

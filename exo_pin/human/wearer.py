@@ -90,7 +90,7 @@ class WearerLoad:
         pat = walk.pattern
         n = np.asarray(walk.foot_states).shape[0]
         t = np.arange(n) * walk.spacing
-        D, ff, ho, to = pat.double_support, pat.foot_flat, pat.heel_off, pat.stance_fraction
+        D = pat.double_support
         sigma_r = pat.start_fraction + pat.clock(t) / pat.stride_time
         rate = np.gradient(pat.clock(t), walk.spacing) if pat.start_ramp > 0.0 else np.ones(n)
         f_r = sigma_r - np.floor(sigma_r)  # the right foot's stride fraction
@@ -98,19 +98,8 @@ class WearerLoad:
         double = half < D
         e = np.where(double, c, c * np.cos(2.0 * np.pi * (half - D) / (0.5 - D)))
         total = m * g * (1.0 + rate**2 * (e - 2.0 * c * D))
-        u = np.clip(half / D, 0.0, 1.0)
-        lead = 1.0 - (1.0 - u) ** 2
-        right_leads = f_r < 0.5  # the right heel struck last
-        left_share = np.where(
-            double, np.where(right_leads, 1.0 - lead, lead), np.where(right_leads, 0.0, 1.0)
-        )
+        left_share, cop = pat.wearer_support(sigma_r, _sole_offsets(exo))
         self.force = np.ascontiguousarray(np.column_stack((left_share * total, (1.0 - left_share) * total)))
-        cop = np.empty((n, 2))
-        for k, (x_h, x_t) in enumerate(_sole_offsets(exo)):
-            sigma = sigma_r - 0.5 if k == 0 else sigma_r
-            f = sigma - np.floor(sigma)
-            roll = np.clip((f - ff) / (ho - ff), 0.0, 1.0)  # heel pivot 0, foot flat 0..1, toe pivot 1
-            cop[:, k] = np.where(f < to, x_h + (x_t - x_h) * roll, 0.5 * (x_h + x_t))
         self.cop = np.ascontiguousarray(cop)
         self.force.flags.writeable = False
         self.cop.flags.writeable = False

@@ -184,6 +184,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "allocation_smoothing": 0,
         "wearer_mass": 0.0,
         "standing_start": False,
+        "pendulum_height": 0.0,
     },
     "unilateral": {
         "dynamic_start": False,
@@ -197,6 +198,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "allocation_smoothing": 50,
         "wearer_mass": WEARER_MASS,
         "standing_start": True,
+        "pendulum_height": 0.0,
     },
 }
 
@@ -261,6 +263,9 @@ class WalkParameters:
             rest, the chamber pressures holding that stance), the first step the left foot's;
             False: the pattern's start (by default in left single support, the right foot in
             its swing). None: the contact model's default (unilateral True, phase False).
+        pendulum_height: the wearer's hip as a linear inverted pendulum of this height [m]
+            (:attr:`~exo_pin.human.WalkingPattern.pendulum_height`, it replaces the pattern's);
+            0: the hip at the gait's pace. None: the contact model's default (0).
         dynamic_start, human_feedforward, point_margin, allocation_mu, relax: None takes the
             contact model's default (:data:`CONTACT_DEFAULTS`).
     """
@@ -291,6 +296,7 @@ class WalkParameters:
     heel_strike_K4: float | None = None
     allocation_smoothing: int | None = None
     standing_start: bool | None = None
+    pendulum_height: float | None = None
 
     def __post_init__(self):
         if self.wearer_mass is not None and (
@@ -355,6 +361,10 @@ class WalkParameters:
         if not isinstance(self.pattern, WalkingPattern):
             raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
         object.__setattr__(self, "pattern", replace(self.pattern, start_ramp=float(ramp)))
+        h = self.pendulum_height
+        if isinstance(h, bool) or not isinstance(h, int | float) or not (math.isfinite(h) and h >= 0.0):
+            raise ParameterError(f"WalkParameters.pendulum_height: expected a height >= 0 [m], got {h!r}")
+        object.__setattr__(self, "pattern", replace(self.pattern, pendulum_height=float(h)))
         if not isinstance(self.standing_start, bool):
             raise ParameterError(
                 f"WalkParameters.standing_start: expected True, False or None, got {self.standing_start!r}"
