@@ -22,6 +22,8 @@ key                    ``exo-pin walk``              value
 ``payload_known``      ``--payload-unknown``         true / false (grid only)
 ``wearer_mass_kg``     ``--wearer-mass``             [kg] >= 0
 ``mu``                 ``--friction``                the ground's friction coefficient > 0
+``pendulum_height_m``  ``--pendulum-height``         the wearer's hip as an inverted pendulum [m]
+                                                     >= 0 (0: at the gait's pace)
 ``contact``            ``--contact``                 ``"unilateral"`` or ``"phase"`` (grid only)
 ``log_rate``           ``--log-rate``                [Hz], 10 kHz / a whole number, <= 1000 here
 ``model.urdf``,        ``--urdf``                    a file (relative: to the current folder, else
@@ -81,6 +83,7 @@ WALK_KEYS: dict[str, str] = {
     "payload_known": "bool",
     "wearer_mass_kg": "number",
     "mu": "number",
+    "pendulum_height_m": "number",
     "contact": "string",
     "log_rate": "number",
     "model.urdf": "string",
@@ -185,6 +188,7 @@ def check_walk_value(path: Path, where: str, key: str, value: Any) -> Any:
         "cadence": (0.0, _MAX_CADENCE, "steps per minute in (0, 240]"),
         "payload_kg": (None, _MAX_PAYLOAD, "kilograms in [0, 100]"),
         "wearer_mass_kg": (None, math.inf, "kilograms >= 0"),
+        "pendulum_height_m": (None, math.inf, "metres >= 0"),
         "log_rate": (
             0.0,
             _MAX_LOG_RATE,
@@ -223,6 +227,7 @@ _FIELD_KEYS = {
     "payload_com": "payload_com_m",
     "payload_known": "payload_known",
     "mu": "mu",
+    "pendulum_height": "pendulum_height_m",
     "contact": "contact",
     "log_rate": "log_rate",
     "steps": "steps",
