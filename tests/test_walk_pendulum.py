@@ -45,15 +45,18 @@ def _hip_x(exo, walk, idx):
     return out
 
 
-def test_the_hip_follows_the_pendulum_on_the_wearers_centre_of_pressure(exo, walks):
-    _, walk = walks
-    loads = WearerLoad(walk, 75.0, exo)
-    h = walk.spacing
-    stride = 20
-    idx = np.arange(stride, walk.n_samples - stride, 40)
+def _hip_acceleration(exo, walk, idx, stride=20):
     x = _hip_x(exo, walk, idx)
     xp, xm = _hip_x(exo, walk, idx + stride), _hip_x(exo, walk, idx - stride)
-    acc = (xp - 2.0 * x + xm) / (stride * h) ** 2
+    return x, (xp - 2.0 * x + xm) / (stride * walk.spacing) ** 2
+
+
+def test_the_hip_follows_the_pendulum_on_the_wearers_centre_of_pressure(exo, walks):
+    """After the start ramp (0.6 s here) the drive is the plates' centre of pressure exactly."""
+    _, walk = walks
+    loads = WearerLoad(walk, 75.0, exo)
+    idx = np.arange(round(walk.pattern.start_ramp / walk.spacing), walk.n_samples - 20, 40)
+    x, acc = _hip_acceleration(exo, walk, idx)
     F, cop, feet = loads.force[idx], loads.cop[idx], walk.feet[idx]
     p = np.sum(F * (feet[:, :, 0] + cop * np.cos(feet[:, :, 2])), axis=1) / F.sum(axis=1)
     model = G / HEIGHT * (x - p)
@@ -61,15 +64,19 @@ def test_the_hip_follows_the_pendulum_on_the_wearers_centre_of_pressure(exo, wal
     np.testing.assert_allclose(acc, model, atol=2e-3 * np.abs(model).max())
 
 
-def test_it_starts_at_rest_near_the_centre_of_pressure_and_keeps_the_pace(exo, walks):
+def test_it_starts_at_rest_on_the_standing_hip_after_an_anticipatory_shift(exo, walks):
+    """At t = 0 the hip is where the walk without the pendulum stands (midway between the feet),
+    at rest (velocity and acceleration ~0); over the ramp the drive leads the plates' centre of
+    pressure by the anticipatory shift, which is gone at the ramp's end."""
     plain, walk = walks
-    assert np.abs(walk.v[0]).max() < 1e-3  # the one-sided difference of a 0.43 m/s^2 start
+    assert _hip_x(exo, walk, [0])[0] == pytest.approx(_hip_x(exo, plain, [0])[0], abs=1e-9)
+    assert np.abs(walk.v[0]).max() < 1e-6
+    _, acc0 = _hip_acceleration(exo, walk, np.array([20]))
+    assert abs(acc0[0]) < 1e-3
     loads = WearerLoad(walk, 75.0, exo)
     F, cop, feet = loads.force[0], loads.cop[0], walk.feet[0]
     p0 = float(np.sum(F * (feet[:, 0] + cop)) / F.sum())
-    # at rest at the divergent component xi(0), 4 cm ahead of p(0): an initial acceleration
-    # g / height (xi(0) - p(0)) ~ 0.43 m/s^2 (docs/walk.md: the start has no anticipatory shift)
-    assert 0.0 < _hip_x(exo, walk, [0])[0] - p0 < 0.05
+    assert p0 - _hip_x(exo, walk, [0])[0] > 0.05  # the plates' centre of pressure is ahead
     # the feet are the same footprints, and the hip covers the same distance at the end
     assert walk.footprints == plain.footprints
     n = walk.n_samples - 1

@@ -402,9 +402,17 @@ def _pendulum_offset(pattern: WalkingPattern, geo: LegGeometry, h: float):
     motion xi = x + x'/omega (Englsberger, Ott and Albu-Schaeffer, IEEE T-RO 31(2), 2015):
     ``xi' = omega (xi - p)`` integrated backward from past the walk's end (p continued on the
     gait's clock for :data:`_PENDULUM_HORIZON`), then ``x' = omega (xi - x)`` forward from
-    ``x(0) = xi(0)``, at rest (the start ramp holds p still at t = 0, so x(0) is p(0) to
-    ~1e-5 m); both steps exact for p piecewise constant at the midpoints of a grid of spacing
-    ``h`` [s]. The offset is interpolated linearly in sigma_r between the grid's points."""
+    ``x(0) = xi(0)``; both steps exact for p piecewise constant at the midpoints of a grid of
+    spacing ``h`` [s]. The offset is interpolated linearly in sigma_r between the grid's points.
+
+    The start (with a start ramp T > 0): standing, the plates' p(0) lies on the leading heel,
+    far ahead of the standing hip, and ``xi(0)`` ahead of that. Before the first step the drive
+    gets an anticipatory shift ``c1 (1 - s(t / T)) + c2 (1 - s(2 t / T))`` (s the quintic
+    smoothstep; gone after T), c1 and c2 such that ``x(0) = p(0) = xi(0)`` = the hip of the walk
+    at pace at t = 0 (midway between the feet): the wearer starts at rest, velocity and
+    acceleration zero, as a walker's centre of pressure first moves back before the first step
+    (Jian, Winter, Ishac and Gilchrist, Gait & Posture 1(1), 1993). The shift is the pendulum's
+    only; the plates' loads (:class:`~exo_pin.human.wearer.WearerLoad`) do not have it."""
     from scipy.signal import lfilter
 
     te = np.arange(round((pattern.duration + _PENDULUM_HORIZON) / h) + 1) * h
@@ -418,10 +426,22 @@ def _pendulum_offset(pattern: WalkingPattern, geo: LegGeometry, h: float):
     D = pattern.double_support
     x_pace = 2.0 * L * (sigma_r - 1.0 - 0.5 * D) + 0.5 * L  # _pelvis's x
     a = math.exp(-math.sqrt(_GRAVITY / pattern.pendulum_height) * h)
-    pm = 0.5 * (p[1:] + p[:-1])
-    xi = np.empty_like(p)
-    xi[-1] = p[-1]
-    xi[:-1] = lfilter([1.0 - a], [1.0, -a], pm[::-1], zi=[a * p[-1]])[0][::-1]
+
+    def backward(u):  # xi' = omega (xi - u), xi = u at the horizon's end
+        out = np.empty_like(u)
+        out[-1] = u[-1]
+        out[:-1] = lfilter([1.0 - a], [1.0, -a], (0.5 * (u[1:] + u[:-1]))[::-1], zi=[a * u[-1]])[0][::-1]
+        return out
+
+    xi = backward(p)
+    if pattern.start_ramp > 0.0:  # the anticipatory shift: at rest at x(0) = p(0) = the standing hip
+        T = pattern.start_ramp
+        shapes = np.stack([1.0 - _smoothstep5(te / T), 1.0 - _smoothstep5(2.0 * te / T)])
+        xis = np.stack([backward(u) for u in shapes])
+        c = np.linalg.solve(
+            np.array([shapes[:, 0], xis[:, 0]]), np.array([x_pace[0] - p[0], x_pace[0] - xi[0]])
+        )
+        p, xi = p + c @ shapes, xi + c @ xis
     xm = 0.5 * (xi[1:] + xi[:-1])
     x = np.empty_like(p)
     x[0] = xi[0]
