@@ -30,7 +30,6 @@ import numpy as np
 
 from ._kernels import loop as _kl
 from ._kernels import plant as _kp
-from ._kernels import scratch as _ks
 from .control.arc import AdaptiveRobustLowLevel
 from .control.controller import CascadeController, Measurement, TrajectoryReference
 from .control.intent import ForceIntentInference
@@ -149,14 +148,12 @@ class CompiledLoop:
         self._dummy_farc = (
             *(tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, i1, *f9, np.zeros(1), np.zeros(9), np.zeros(9)),
             *(i1.copy(), i1.copy(), i1.copy(), np.zeros((1, 2)), np.zeros(9), np.zeros(9), np.zeros(2)),
-            *_ks.make_arena(1),
         )
         self._dummy_flt = (np.zeros((4, 6)), np.zeros((6, 9)), np.zeros((4, 9)))
         self._dummy_c2h = (
             *(tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, i1, np.zeros(9)),
             *(np.ascontiguousarray(plant.exo.B_a), hp, np.zeros((1, 6, 9)), np.zeros((1, 6, 9))),
             np.zeros((3, 6, 9)),
-            *_ks.make_arena(1),
         )
         self._dummy_c2s = (*(np.zeros(6) for _ in range(12)), np.zeros(23))
         self._dummy_c1 = (np.zeros((4, 6)), hp, *(np.zeros(6) for _ in range(7)))

@@ -21,7 +21,6 @@ Modules, by concept:
 ``pinocchio_stage`` the plant's stage on Pinocchio's arrays (robots the planar kernel refuses)
 ``human``           the human's motion sampled on its time grid
 ``reduction``       a phase's reduced model
-``scratch``         the controllers' scratch arena (their temporaries without a heap allocation)
 ``allocation``      C2's torque allocation (Eq. 40)
 ``arc``             C2's per-sample arithmetic and its fused tick (Eqs. 39-45)
 ``intent``          FARC's update and its inverse kinematics (Eqs. 36-37)
@@ -116,7 +115,7 @@ KERNELS: tuple[KernelEntry, ...] = (
     ),
     *_tested_by(
         "tests/test_kernels.py::test_lapack_solve_is_numpys_solve_bit_for_bit",
-        {"linalg.lapack_solve": "numpy.linalg.solve", "linalg.lapack_solve_ws": "numpy.linalg.solve"},
+        {"linalg.lapack_solve": "numpy.linalg.solve"},
     ),
     # the planar rigid-body kernel against Pinocchio
     *_tested_by(
@@ -143,13 +142,9 @@ KERNELS: tuple[KernelEntry, ...] = (
         "tests/test_constrained.py::test_fast_reduced_model_matches_reference",
         {
             "planar.spatial_rows": "pinocchio.getFrameJacobian",
-            "planar.coriolis_matrix_ws": "pinocchio.computeCoriolisMatrix",
             "reduction.invert_small": "numpy.linalg.inv",
-            "reduction.invert_small_ws": "numpy.linalg.inv",
             "reduction.reduce_phase": "exo_pin.constrained.reduced_model_reference",
-            "reduction.reduce_phase_ws": "exo_pin.constrained.reduced_model_reference",
             "reduction.reduce_phase_planar": "exo_pin.constrained.reduced_model_reference",
-            "reduction.reduce_phase_planar_ws": "exo_pin.constrained.reduced_model_reference",
         },
     ),
     # the plant on the planar kernel, and its parts
@@ -210,24 +205,15 @@ KERNELS: tuple[KernelEntry, ...] = (
     # C2's allocation (privately named: exo_pin.control.allocation and _kernels.arc import them)
     *_tested_by(
         _BLOCKS + "test_square_allocation_in_single_support",
-        {
-            "allocation.inverse_equilibrated": "numpy.linalg.inv",
-            "allocation.inverse_equilibrated_ws": "numpy.linalg.inv",
-        },
+        {"allocation.inverse_equilibrated": "numpy.linalg.inv"},
     ),
     *_tested_by(
         _BLOCKS + "test_ratio_rule_satisfies_eq40_and_the_equality",
-        {
-            "allocation.solve_stacked": "exo_pin.control.allocation.allocate_ratio",
-            "allocation.solve_stacked_ws": "exo_pin.control.allocation.allocate_ratio",
-        },
+        {"allocation.solve_stacked": "exo_pin.control.allocation.allocate_ratio"},
     ),
     *_tested_by(
         _BLOCKS + "test_ratio_rule_rows_edge_cases",
-        {
-            "allocation.ratio_rows": "exo_pin.control.allocation.ratio_rule_rows",
-            "allocation.ratio_rows_ws": "exo_pin.control.allocation.ratio_rule_rows",
-        },
+        {"allocation.ratio_rows": "exo_pin.control.allocation.ratio_rule_rows"},
     ),
     *_tested_by(
         _BLOCKS + "test_double_support_jacobians_match_finite_differences",
@@ -250,11 +236,7 @@ KERNELS: tuple[KernelEntry, ...] = (
     ),
     *_tested_by(
         "tests/test_controllers.py::test_c2_fast_path_matches_reference",
-        {
-            "arc.c2_tick": "exo_pin.control.arc.AdaptiveRobustLowLevel",
-            "arc.arc_before_allocation_ws": "exo_pin.control.arc.AdaptiveRobustLowLevel",
-            "arc.arc_after_allocation_in": "exo_pin.control.arc.AdaptiveRobustLowLevel",
-        },
+        {"arc.c2_tick": "exo_pin.control.arc.AdaptiveRobustLowLevel"},
     ),
     *_tested_by(
         _FAST + "test_closed_loop_matches_reference",
@@ -286,18 +268,6 @@ KERNELS: tuple[KernelEntry, ...] = (
             "plant.planar_rk4_in": "exo_pin.plant.Plant",
             "plant.stage_views": "exo_pin.plant.Plant",
             "loop.cascade_tick": "exo_pin.control.controller.CascadeController",
-        },
-    ),
-    # the controllers' scratch arena (the temporaries np.empty / np.zeros would allocate)
-    *_tested_by(
-        "tests/test_scratch.py::test_arena_hands_out_disjoint_views_and_refuses_to_overflow",
-        {
-            "scratch.arena": "numpy.zeros",
-            "scratch.reset": "numpy.empty",
-            "scratch.take": "numpy.empty",
-            "scratch.take2": "numpy.empty",
-            "scratch.take_zeros": "numpy.zeros",
-            "scratch.take2_zeros": "numpy.zeros",
         },
     ),
     *_tested_by(

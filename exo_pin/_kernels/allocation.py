@@ -12,19 +12,15 @@ import math
 import numpy as np
 
 from .jit import entry, kernel
-from .reduction import invert_small_ws
-from .scratch import arena, take, take2, take2_zeros, take_zeros
+from .reduction import invert_small
 
 __all__ = [
     "inverse_equilibrated",
-    "inverse_equilibrated_ws",
     "leg_jacobians",
     "qp_data",
     "ratio_rows",
-    "ratio_rows_ws",
     "relative_columns",
     "solve_stacked",
-    "solve_stacked_ws",
 ]
 
 
@@ -37,30 +33,21 @@ def inverse_equilibrated(A):
     The elimination is :func:`exo_pin._kernels.reduction.invert_small`.
     """
     n = A.shape[0]
-    ws, pos = arena(4 * n * n + n)
-    return inverse_equilibrated_ws(A, ws, pos)
-
-
-@kernel
-def inverse_equilibrated_ws(A, ws, pos):
-    """:func:`inverse_equilibrated` with its matrices (A^-1 a view) from the scratch arena
-    (ws, pos) (:mod:`exo_pin._kernels.scratch`)."""
-    n = A.shape[0]
-    A_s = take2(ws, pos, n, n)
-    s = take(ws, pos, n)
+    A_s = np.empty((n, n))
+    s = np.empty(n)
     for i in range(n):
         m = 0.0
         for j in range(n):
             m = max(m, abs(A[i, j]))
         if not m > 0.0:  # zero row (or NaN)
-            return take2_zeros(ws, pos, n, n), np.inf
+            return np.zeros((n, n)), np.inf
         s[i] = m
         for j in range(n):
             A_s[i, j] = A[i, j] / m
-    X_s, ok = invert_small_ws(A_s, ws, pos)
+    X_s, ok = invert_small(A_s)
     if not ok:
         return X_s, np.inf
-    X = take2(ws, pos, n, n)
+    X = np.empty((n, n))
     big = 0.0
     for i in range(n):
         for j in range(n):
@@ -72,25 +59,17 @@ def inverse_equilibrated_ws(A, ws, pos):
 @kernel
 def solve_stacked(B, R, h, tau):
     """(P, cond): solve ``[B h; R h] P = [tau; 0]`` (k + r = 6 rows)."""
-    ws, pos = arena(5 * 36 + 12)
-    return solve_stacked_ws(B, R, h, tau, ws, pos)
-
-
-@kernel
-def solve_stacked_ws(B, R, h, tau, ws, pos):
-    """:func:`solve_stacked` with its matrices (P a view) from the scratch arena (ws, pos)
-    (:mod:`exo_pin._kernels.scratch`)."""
     k = B.shape[0]
     r = R.shape[0]
-    A = take2(ws, pos, k + r, 6)
+    A = np.empty((k + r, 6))
     for i in range(k):
         for j in range(6):
             A[i, j] = B[i, j] * h[j]
     for i in range(r):
         for j in range(6):
             A[k + i, j] = R[i, j] * h[j]
-    X, cond = inverse_equilibrated_ws(A, ws, pos)
-    P = take_zeros(ws, pos, 6)
+    X, cond = inverse_equilibrated(A)
+    P = np.zeros(6)
     for i in range(6):
         acc = 0.0
         for j in range(k):
@@ -102,17 +81,9 @@ def solve_stacked_ws(B, R, h, tau, ws, pos):
 @kernel
 def ratio_rows(J_L, J_R, w_L, w_R):
     """(R, cond_L, cond_R): ``R = [w_L J_L^-T, -w_R J_R^-T]`` (3, 6)."""
-    ws, pos = arena(2 * (4 * 9 + 3) + 18)
-    return ratio_rows_ws(J_L, J_R, w_L, w_R, ws, pos)
-
-
-@kernel
-def ratio_rows_ws(J_L, J_R, w_L, w_R, ws, pos):
-    """:func:`ratio_rows` with its matrices (R a view) from the scratch arena (ws, pos)
-    (:mod:`exo_pin._kernels.scratch`)."""
-    X_L, cond_L = inverse_equilibrated_ws(J_L, ws, pos)
-    X_R, cond_R = inverse_equilibrated_ws(J_R, ws, pos)
-    R = take2(ws, pos, 3, 6)
+    X_L, cond_L = inverse_equilibrated(J_L)
+    X_R, cond_R = inverse_equilibrated(J_R)
+    R = np.empty((3, 6))
     for i in range(3):
         for j in range(3):
             R[i, j] = w_L * X_L[j, i]

@@ -16,10 +16,9 @@ from ..hydraulics.parameters import COL_BETA, COL_P_RETURN, COL_P_SUPPLY, COL_U_
 from . import hydraulics as _kh
 from . import planar as _kpl
 from . import reduction as _kred
-from .allocation import ratio_rows_ws, solve_stacked_ws
+from .allocation import ratio_rows, solve_stacked
 from .jit import kernel
-from .linalg import lapack_solve_ws
-from .scratch import arena, reset, take, take2, take2_zeros, take_zeros
+from .linalg import lapack_solve
 
 
 @kernel
@@ -32,43 +31,28 @@ def arc_before_allocation(
     hp: the packed hydraulic parameters (HydraulicParameters.packed).
     """
     k = q_ind.shape[0]
-    ws, pos = arena(30 + k * k + 8 * k + S.shape[0] + k * k + 2 * k)
-    return arc_before_allocation_ws(
-        M, C, G, B, J_hm, S, q_ind, qj, P1, P2, F, q_d, v_d, a_d, y, w, v_true, use_true, delta3,
-        K2, K3, L1, L2, dt, hp, ws, pos,
-    )  # fmt: skip
-
-
-@kernel
-def arc_before_allocation_ws(
-    M, C, G, B, J_hm, S, q_ind, qj, P1, P2, F, q_d, v_d, a_d, y, w, v_true, use_true, delta3,
-    K2, K3, L1, L2, dt, hp, ws, pos,
-):  # fmt: skip
-    """:func:`arc_before_allocation` with its results and temporaries from the scratch arena
-    (ws, pos) (:mod:`exo_pin._kernels.scratch`): the returned arrays are views into it."""
-    k = q_ind.shape[0]
     nv = S.shape[0]
-    h = take(ws, pos, 6)
-    P_L = take(ws, pos, 6)
-    V1 = take(ws, pos, 6)
-    V2 = take(ws, pos, 6)
-    tau_P = take(ws, pos, 6)
+    h = np.empty(6)
+    P_L = np.empty(6)
+    V1 = np.empty(6)
+    V2 = np.empty(6)
+    tau_P = np.empty(6)
     for j in range(6):
         x_L, h[j] = _kh.length_and_arm(hp, j, qj[j])
         V1[j], V2[j] = _kh.chamber_volumes(hp, j, x_L)
         P_L[j] = _kh.load_force(hp, j, P1[j], P2[j])
         tau_P[j] = h[j] * P_L[j]
     # friction in reduced coordinates: Fr = S_j^T diag(b_v h^2) S_j
-    Fr = take2_zeros(ws, pos, k, k)
+    Fr = np.zeros((k, k))
     _kh.reduced_friction(hp, h, S, Fr)
-    JF = take_zeros(ws, pos, k)
+    JF = np.zeros(k)
     for a in range(k):
         acc = 0.0
         for r in range(J_hm.shape[0]):
             acc += J_hm[r, a] * F[r]
         JF[a] = acc
     # observer: w' = M^-1 (B h P_L + J^T F - C w - G - Fr w) + L2 e, y' = w + L1 e
-    drive = take(ws, pos, k)
+    drive = np.empty(k)
     for a in range(k):
         acc = JF[a] - G[a]
         for j in range(6):
@@ -76,30 +60,28 @@ def arc_before_allocation_ws(
         for b in range(k):
             acc -= (C[a, b] + Fr[a, b]) * w[b]
         drive[a] = acc
-    accel = lapack_solve_ws(M, drive, ws, pos)  # np.linalg.solve's LAPACK call, bit for bit
+    accel = lapack_solve(M, drive)  # np.linalg.solve's LAPACK call, bit for bit
     for a in range(k):
         e = q_ind[a] - y[a]
         y[a] += dt * (w[a] + L1 * e)
         w[a] += dt * (accel[a] + L2 * e)
-    v_ind = take(ws, pos, k)
-    for a in range(k):
-        v_ind[a] = v_true[a] if use_true else w[a]
-    v_full = take_zeros(ws, pos, nv)
+    v_ind = v_true.copy() if use_true else w.copy()
+    v_full = np.zeros(nv)
     for i in range(nv):
         acc = 0.0
         for a in range(k):
             acc += S[i, a] * v_ind[a]
         v_full[i] = acc
     # Eq. 39
-    v_r = take(ws, pos, k)
-    a_r = take(ws, pos, k)
-    z3 = take(ws, pos, k)
+    v_r = np.empty(k)
+    a_r = np.empty(k)
+    z3 = np.empty(k)
     for a in range(k):
         z2 = q_ind[a] - q_d[a]
         v_r[a] = v_d[a] - K2 * z2
         a_r[a] = a_d[a] - K2 * (v_ind[a] - v_d[a])
         z3[a] = v_ind[a] - v_r[a]
-    tau_d = take(ws, pos, k)
+    tau_d = np.empty(k)
     for a in range(k):
         acc = G[a] - delta3[a] - JF[a] - K3 * z3[a]
         for b in range(k):
@@ -113,19 +95,8 @@ def arc_after_allocation(
     P_Ld, P_Ld_prev, have_prev, P_L, z3, B, h, V1, V2, v_full, P1, P2, delta4, K4, dt, hp,
 ):  # fmt: skip
     """Eqs. 43 and 45: valve voltages u (6,). hp: the packed hydraulic parameters."""
-    u = np.empty(6)
-    arc_after_allocation_in(
-        P_Ld, P_Ld_prev, have_prev, P_L, z3, B, h, V1, V2, v_full, P1, P2, delta4, K4, dt, hp, u
-    )
-    return u
-
-
-@kernel
-def arc_after_allocation_in(
-    P_Ld, P_Ld_prev, have_prev, P_L, z3, B, h, V1, V2, v_full, P1, P2, delta4, K4, dt, hp, u,
-):  # fmt: skip
-    """:func:`arc_after_allocation` into u (6,)."""
     k = z3.shape[0]
+    u = np.empty(6)
     Ps = hp[ROW_SCALARS, COL_P_SUPPLY]
     Pr = hp[ROW_SCALARS, COL_P_RETURN]
     beta = hp[ROW_SCALARS, COL_BETA]
@@ -143,6 +114,7 @@ def arc_after_allocation_in(
         K_q = _kh.lumped_flow_gain(hp, j, V1[j], V2[j], dP1, dP2)  # Eq. 35
         uj = Q / max(K_q, 1e-12)  # Eq. 45
         u[j] = min(max(uj, -limit), limit)
+    return u
 
 
 # ----------------------------------------------------------------------------- one fused tick
@@ -171,22 +143,21 @@ def _project(theta, gains, term, lower, upper, dt):
 
 
 @kernel
-def _double_support_rows(JI, FT, FP, KS, geo, nv, even, ws, pos):
+def _double_support_rows(JI, FT, FP, KS, geo, nv, even):
     """The ratio rows R (3, 6) of Eq. 40 from the kinematic state (as
-    exo_pin.control.allocation.double_support_ratio_rows); (R, cond_L, cond_R). Its matrices
-    come from the scratch arena (ws, pos)."""
-    Jb = take2(ws, pos, 3, nv)
-    Jl = take2(ws, pos, 3, nv)
-    Jr = take2(ws, pos, 3, nv)
-    pose = take(ws, pos, 5)
+    exo_pin.control.allocation.double_support_ratio_rows); (R, cond_L, cond_R)."""
+    Jb = np.empty((3, nv))
+    Jl = np.empty((3, nv))
+    Jr = np.empty((3, nv))
+    pose = np.empty(5)
     _kpl.frame_jacobian(JI, FT, FP, KS, geo[0], Jb)
     _kpl.frame_jacobian(JI, FT, FP, KS, geo[1], Jl)
     _kpl.frame_jacobian(JI, FT, FP, KS, geo[2], Jr)
     _kpl.frame_pose(FT, FP, KS, geo[0], pose)
     bx = pose[0]
     by = pose[1]
-    J_L = take2(ws, pos, 3, 3)
-    J_R = take2(ws, pos, 3, 3)
+    J_L = np.empty((3, 3))
+    J_R = np.empty((3, 3))
     for side in range(2):
         Js = Jl if side == 0 else Jr
         J = J_L if side == 0 else J_R
@@ -211,13 +182,13 @@ def _double_support_rows(JI, FT, FP, KS, geo, nv, even, ws, pos):
     else:
         w_L = 0.5
         w_R = 0.5
-    return ratio_rows_ws(J_L, J_R, w_L, w_R, ws, pos)  # Eq. 40, division-free
+    return ratio_rows(J_L, J_R, w_L, w_R)  # Eq. 40, division-free
 
 
 @kernel
 def c2_tick(
-    JT, JI, FT, FP, KS, pi, pf, B_a, hp, J6, Jd6, H6, ws, pos, q, v_hat, P1, P2, F, q_d, v_d, a_d,
-    y, w, v_true, use_true, th3, g3, lo3, up3, th4, g4, lo4, up4, P_prev, have_prev, out,
+    JT, JI, FT, FP, KS, pi, pf, B_a, hp, J6, Jd6, H6, q, v_hat, P1, P2, F, q_d, v_d, a_d, y, w,
+    v_true, use_true, th3, g3, lo3, up3, th4, g4, lo4, up4, P_prev, have_prev, out,
 ):  # fmt: skip
     """One C2 sample (Eqs. 39-45) in one call: the phase's reduced model on the planar kernel
     (exo_pin._kernels.reduction.reduce_phase_planar), the observer and tau_d
@@ -228,9 +199,6 @@ def c2_tick(
     y, w (k,), th3 (k,), th4 (6,) are updated in place; out (22 + k) receives u (6), the full
     velocity estimate (9), P_Ld (6), tau_d (k) and |tau_d| (1); P_prev (6) is the previous
     P_Ld (used when have_prev). hp is the packed hydraulics (HydraulicParameters.packed).
-    ws, pos: the sample's scratch arena (:mod:`exo_pin._kernels.scratch`, at least
-    :func:`~exo_pin._kernels.scratch.tick_arena_size` entries), its cursor reset here: every
-    temporary of the sample comes from it, none from the heap but one index array.
     Returns TICK_OK, or a TICK_SINGULAR_* status (nothing updated for TICK_SINGULAR_DEP; the
     observer and Delta3 are, as on the reference path, for the allocation failures).
     """
@@ -246,9 +214,8 @@ def c2_tick(
     dep = pi[o + nc + nh + m : o + nc + nh + 2 * m]
     ind = pi[o + nc + nh + 2 * m : o + nc + nh + 2 * m + k]
     nv = q.shape[0]
-    reset(pos)  # this sample's temporaries: the arena from its start
-    planar = np.array([0, 1, 5])  # writable, as the set-up's PLANAR_ROWS: one reduce_phase_planar_ws
-    M_r, C_r, G_r, B_r, J_hm, S, _Sdot, ok = _kred.reduce_phase_planar_ws(
+    planar = np.array([0, 1, 5])
+    M_r, C_r, G_r, B_r, J_hm, S, _Sdot, ok = _kred.reduce_phase_planar(
         JT,
         JI,
         FT,
@@ -267,16 +234,14 @@ def c2_tick(
         J6,
         Jd6,
         H6,
-        ws,
-        pos,
     )
     if not ok:
         return TICK_SINGULAR_DEP
-    q_ind = take(ws, pos, k)
-    qd = take(ws, pos, k)
-    vd = take(ws, pos, k)
-    ad = take(ws, pos, k)
-    vt = take(ws, pos, k)
+    q_ind = np.empty(k)
+    qd = np.empty(k)
+    vd = np.empty(k)
+    ad = np.empty(k)
+    vt = np.empty(k)
     for a in range(k):
         q_ind[a] = q[ind[a]]
         qd[a] = q_d[ind[a]]
@@ -284,9 +249,9 @@ def c2_tick(
         ad[a] = a_d[ind[a]]
         vt[a] = v_true[ind[a]] if use_true else 0.0
     dt = pf[F_DT]
-    tau_d, z3, _v_ind, v_full, h, P_L, V1, V2 = arc_before_allocation_ws(
+    tau_d, z3, _v_ind, v_full, h, P_L, V1, V2 = arc_before_allocation(
         M_r, C_r, G_r, B_r, J_hm, S, q_ind, q[nv - 6 :], P1, P2, F, qd, vd, ad, y, w, vt, use_true,
-        th3, pf[F_K2], pf[F_K3], pf[F_L1], pf[F_L2], dt, hp, ws, pos,
+        th3, pf[F_K2], pf[F_K3], pf[F_L1], pf[F_L2], dt, hp,
     )  # fmt: skip
     _project(th3, g3, z3, lo3, up3, dt)
     for a in range(k):
@@ -297,29 +262,24 @@ def c2_tick(
     out[21 + k] = math.sqrt(acc)
     # Eq. 40: allocation
     if mode == MODE_RATIO:
-        R, cond_L, cond_R = _double_support_rows(
-            JI, FT, FP, KS, pi[P_GEO : P_GEO + 5], nv, pf[F_EVEN], ws, pos
-        )
+        R, cond_L, cond_R = _double_support_rows(JI, FT, FP, KS, pi[P_GEO : P_GEO + 5], nv, pf[F_EVEN])
         if not cond_L <= pf[F_COND_ALLOC]:
             return TICK_SINGULAR_LEFT
         if not cond_R <= pf[F_COND_ALLOC]:
             return TICK_SINGULAR_RIGHT
     else:
-        R = take2(ws, pos, 0, 6)
-    P_Ld, cond = solve_stacked_ws(B_r, R, h, tau_d, ws, pos)
+        R = np.zeros((0, 6))
+    P_Ld, cond = solve_stacked(B_r, R, h, tau_d)
     if not cond <= pf[F_COND_ALLOC]:
         return TICK_SINGULAR_ALLOC
-    delta4 = take(ws, pos, 6)
-    for j in range(6):
-        delta4[j] = th4[j]
-    z4 = take(ws, pos, 6)
+    delta4 = th4.copy()
+    z4 = np.empty(6)
     for j in range(6):
         z4[j] = P_L[j] - P_Ld[j]
     _project(th4, g4, z4, lo4, up4, dt)
-    u = take(ws, pos, 6)
-    arc_after_allocation_in(
+    u = arc_after_allocation(
         P_Ld, P_prev if have_prev else P_Ld, have_prev, P_L, z3, B_r, h, V1, V2, v_full, P1, P2, delta4,
-        pf[F_K4], dt, hp, u,
+        pf[F_K4], dt, hp,
     )  # fmt: skip
     for j in range(6):
         out[j] = u[j]

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from . import planar as _kpl
 from .jit import kernel
 from .linalg import solve_in_place
-from .scratch import reset, take, take2, take_zeros
 
 OK, SINGULAR, NOT_SQUARE = 0, 1, 2
 
@@ -23,7 +24,7 @@ _TWO_PI = 2.0 * math.pi
 
 
 @kernel
-def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iterations, tol, ws, pos):
+def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iterations, tol):
     """FARC's invkine (Eq. 37): Newton on [locked contact rows; controlled components] =
     [held poses; x_m] in all nv coordinates, q (nv,) updated in place.
 
@@ -32,7 +33,6 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
     ctg (m, 2): its target: the coordinate for a translation row, (T00, T01) of the target
     rotation for the angle row (the residual is ``atan2`` of ``R R_T^T``, Pinocchio's log3 about z).
     Stops when max |r| <= tol, or one step after max |r| <= 1e-4 (quadratic convergence).
-    Its work arrays come from the scratch arena (ws, pos) (:mod:`exo_pin._kernels.scratch`).
     Returns OK, SINGULAR or NOT_SQUARE.
     """
     nv = q.shape[0]
@@ -40,12 +40,12 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
     n = rows.shape[0]
     if m + n != nv:
         return NOT_SQUARE
-    J = take2(ws, pos, nv, nv)
-    r = take(ws, pos, nv)
-    dq = take(ws, pos, nv)
-    Jp = take2(ws, pos, 3, nv)
-    pose = take(ws, pos, 5)
-    zero = take_zeros(ws, pos, nv)
+    J = np.empty((nv, nv))
+    r = np.empty(nv)
+    dq = np.empty(nv)
+    Jp = np.empty((3, nv))
+    pose = np.empty(5)
+    zero = np.zeros(nv)
     for _ in range(max_iterations):
         _kpl.forward(JT, JI, q, zero, KS)
         here = -1  # the frame whose pose and Jacobian are in pose, Jp (a frame's rows are adjacent)
@@ -105,7 +105,7 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
 @kernel
 def farc_intent(
     JT, JI, FT, FP, KS, F, rows, dt, x1, theta, gains, lower, upper, K1Kf, x_m, q_m,
-    hm_ids, cfr, crow, ctg, q_meas, Kf, feedforward, xh_ref, ws, pos,
+    hm_ids, cfr, crow, ctg, q_meas, Kf, feedforward, xh_ref,
 ):  # fmt: skip
     """One FARC sample (Eqs. 36-37), all in place.
 
@@ -114,10 +114,8 @@ def farc_intent(
     q_m (nv,): invkine's warm start, overwritten with the solution. With ``feedforward`` w != 0,
     x_m also gets ``w (x_h_hat - xh_ref)`` with the human's pose estimated from the measured
     configuration q_meas (nv,) and force, ``x_h_hat = x_e(q_meas) + K_f F`` (Kf (9,), the
-    angles wrapped). ws, pos: the sample's scratch arena (:mod:`exo_pin._kernels.scratch`, at
-    least :func:`~exo_pin._kernels.scratch.tick_arena_size` entries), its cursor reset here. Returns invkine's status.
+    angles wrapped). Returns invkine's status.
     """
-    reset(pos)
     n = rows.shape[0]
     for k in range(n):
         r = rows[k]
@@ -131,13 +129,13 @@ def farc_intent(
             theta[i] = lower[i]
         if theta[i] > upper[i]:
             theta[i] = upper[i]
-    x_m_c = take(ws, pos, n)
+    x_m_c = np.empty(n)
     for k in range(n):
         r = rows[k]
         x_m_c[k] = theta[r] + K1Kf[k] * x1[r]  # Eq. 36 (x1d' = 0)
     if feedforward != 0.0:
-        pose = take(ws, pos, 5)
-        _kpl.forward(JT, JI, q_meas, take_zeros(ws, pos, q_meas.shape[0]), KS)
+        pose = np.empty(5)
+        _kpl.forward(JT, JI, q_meas, np.zeros(q_meas.shape[0]), KS)
         for k in range(n):
             r = rows[k]
             _kpl.frame_pose(FT, FP, KS, hm_ids[r // 3], pose)
@@ -149,4 +147,4 @@ def farc_intent(
             x_m_c[k] += feedforward * d
     for k in range(n):
         x_m[rows[k]] = x_m_c[k]
-    return invkine(JT, JI, FT, FP, KS, q_m, x_m_c, rows, hm_ids, cfr, crow, ctg, 8, 1e-10, ws, pos)
+    return invkine(JT, JI, FT, FP, KS, q_m, x_m_c, rows, hm_ids, cfr, crow, ctg, 8, 1e-10)

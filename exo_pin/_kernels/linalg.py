@@ -19,7 +19,6 @@ from numba import njit, types
 from numba.np import linalg as _nblinalg  # numba's LAPACK binding (what np.linalg.solve calls)
 
 from .jit import kernel
-from .scratch import arena, take, take2
 
 _nblinalg.ensure_lapack()  # scipy's LAPACK behind numba's helper
 # numba's own binding of ?gesv (the one np.linalg.solve calls): info(kind, n, nrhs, a, lda, ipiv, b, ldb)
@@ -38,15 +37,6 @@ def lapack_solve(A, b):
     it (LAPACK's dgesv on column-major copies; the same errors: LinAlgError for a non-finite
     entry or a singular A), bit for bit."""
     n = A.shape[0]
-    ws, pos = arena(n * n + 2 * n)
-    return lapack_solve_ws(A, b, ws, pos)
-
-
-@kernel
-def lapack_solve_ws(A, b, ws, pos):
-    """:func:`lapack_solve` with LAPACK's copies and the result x (a view) from the scratch
-    arena (ws, pos) (:mod:`exo_pin._kernels.scratch`)."""
-    n = A.shape[0]
     for i in range(n):
         for j in range(n):
             if not math.isfinite(A[i, j]):
@@ -54,16 +44,15 @@ def lapack_solve_ws(A, b, ws, pos):
     for i in range(n):
         if not math.isfinite(b[i]):
             raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
-    a = take2(ws, pos, n, n).T  # column-major (the copy LAPACK overwrites)
+    a = np.empty((n, n)).T  # column-major (the copy LAPACK overwrites)
     for i in range(n):
         for j in range(n):
             a[i, j] = A[i, j]
-    x = take(ws, pos, n)
-    for i in range(n):
-        x[i] = b[i]
-    ipiv = take(ws, pos, n).view(_F_INT)  # n float64 entries hold n LAPACK integers
+    x = b.copy()
+    ipiv = np.empty(n, dtype=_F_INT)
     r = _XGESV(_KIND_D, n, 1, a.ctypes, n, ipiv.ctypes, x.ctypes, n)
-    if r < 0:
+    # a and ipiv used after the call: numba frees an array after its last use (.ctypes is not)
+    if r < 0 or a.shape[0] != n or ipiv.shape[0] != n:
         raise AssertionError("dgesv: an illegal argument")
     if r > 0:
         raise np.linalg.LinAlgError("Matrix is singular to machine precision.")

@@ -102,12 +102,10 @@ def cascade_tick(ic, q, v, P1, P2, F, farc, flt, c2h, c2s, c1, grid, t, u):
             Kf,
             xr,
             ff,
-            fws,
-            fpos,
         ) = farc
         status = farc_intent(
             JT, JI, FT, FP, KS, F, rows, ff[0], x1, theta, gains, lower, upper, K1Kf, x_m, q_m,
-            ids, cfr, crow, ctg, q, Kf, ff[1], xr, fws, fpos,
+            ids, cfr, crow, ctg, q, Kf, ff[1], xr,
         )  # fmt: skip
         if status != 0:
             return TICK_FARC_SINGULAR
@@ -123,7 +121,7 @@ def cascade_tick(ic, q, v, P1, P2, F, farc, flt, c2h, c2s, c1, grid, t, u):
     v_d = X[1]
     a_d = X[2]
     if ic[IC_LOW] == LOW_C2:
-        JT2, JI2, FT2, FP2, KS2, pi, pf, B_a, hp, J6, Jd6, H6, ws, pos = c2h
+        JT2, JI2, FT2, FP2, KS2, pi, pf, B_a, hp, J6, Jd6, H6 = c2h
         y, w, v_hat, th3, g3, lo3, up3, th4, g4, lo4, up4, P_prev, out = c2s
         have_prev = ic[IC_HAVE_PREV] != 0
         status = c2_tick(
@@ -139,8 +137,6 @@ def cascade_tick(ic, q, v, P1, P2, F, farc, flt, c2h, c2s, c1, grid, t, u):
             J6,
             Jd6,
             H6,
-            ws,
-            pos,
             q,
             v_hat,
             P1,

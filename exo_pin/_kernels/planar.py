@@ -42,10 +42,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from .jit import kernel
-from .scratch import arena, take, take2
 
 # Joint kinds (JI column 1).
 FIXED, PRISMATIC, REVOLUTE = 0, 1, 2
@@ -355,24 +355,16 @@ def bias_terms(JT, JI, KS, nle, G, work):
 def coriolis_matrix(JT, JI, KS, C):
     """The Christoffel-consistent Coriolis matrix ``C = sum_b m_b J_c,b^T J_c,b'`` (nv, nv)
     (``C v = nle - G``, ``M' = C + C^T``). KS from :func:`forward` at (q, v)."""
-    ws, pos = arena(5 * C.shape[0])
-    coriolis_matrix_ws(JT, JI, KS, C, ws, pos)
-
-
-@kernel
-def coriolis_matrix_ws(JT, JI, KS, C, ws, pos):
-    """:func:`coriolis_matrix` with its five work vectors (nv,) from the scratch arena (ws, pos)
-    (:mod:`exo_pin._kernels.scratch`; the column indices are held as floats, exactly)."""
     nv = C.shape[0]
     for a in range(nv):
         for b in range(nv):
             C[a, b] = 0.0
     nj = JT.shape[0]
-    cols = take(ws, pos, nv)
-    jx = take(ws, pos, nv)
-    jy = take(ws, pos, nv)
-    dx = take(ws, pos, nv)
-    dy = take(ws, pos, nv)
+    cols = np.empty(nv, dtype=np.int64)
+    jx = np.empty(nv)
+    jy = np.empty(nv)
+    dx = np.empty(nv)
+    dy = np.empty(nv)
     for i in range(1, nj):
         m = JT[i, MASS]
         if m == 0.0:
@@ -402,18 +394,17 @@ def coriolis_matrix_ws(JT, JI, KS, C, ws, pos):
                 n += 1
             j = JI[j, PARENT]
         for a in range(n):
-            ca = int(cols[a])
+            ca = cols[a]
             for b in range(n):
-                C[ca, int(cols[b])] += m * (jx[a] * dx[b] + jy[a] * dy[b])
+                C[ca, cols[b]] += m * (jx[a] * dx[b] + jy[a] * dy[b])
 
 
 # ----------------------------------------------------------------------------- composites
 @kernel
-def spatial_rows(JI, FT, FP, KS, f, J6, Jd6, with_dot, ws, pos):
+def spatial_rows(JI, FT, FP, KS, f, J6, Jd6, with_dot):
     """Frame f's 6 x nv LWA Jacobian (and its time variation) as Pinocchio lays them out:
-    rows vx, vy, wz from the planar kernel, rows vz, wx, wy zero (planar motion). Its work
-    matrix (3, nv) comes from the scratch arena (ws, pos) (:mod:`exo_pin._kernels.scratch`)."""
-    Jp = take2(ws, pos, 3, J6.shape[1])
+    rows vx, vy, wz from the planar kernel, rows vz, wx, wy zero (planar motion)."""
+    Jp = np.empty((3, J6.shape[1]))
     frame_jacobian(JI, FT, FP, KS, f, Jp)
     _spatial_layout(Jp, J6)
     if with_dot:

@@ -43,11 +43,11 @@ __all__ = ["HELPER_SHARE", "MAIN_SHARE", "finish", "start"]
 # kernel call directly: numba loads exactly those from the cache (their callees come inside
 # them), which is also what makes their signatures observable to --record.
 HELPER_SHARE = (
-    "allocation:solve_stacked_ws",
+    "allocation:solve_stacked",
     "arc:_project",
-    "arc:arc_after_allocation_in",
+    "arc:arc_after_allocation",
     "arc:_double_support_rows",
-    "arc:arc_before_allocation_ws",
+    "arc:arc_before_allocation",
     "intent:farc_intent",
     "filters:filter_step",
     "filters:filtered_difference",

@@ -6,9 +6,10 @@ arithmetic. The reference is :func:`exo_pin.constrained.reduced_model_reference`
 
 from __future__ import annotations
 
+import numpy as np
+
 from . import planar as _kpl
 from .jit import entry, kernel
-from .scratch import arena, take, take2, take2_zeros
 
 
 @kernel
@@ -18,22 +19,8 @@ def invert_small(A):
     Returns (A^-1, ok); ok is False when a pivot vanishes (singular A).
     """
     n = A.shape[0]
-    ws, pos = arena(2 * n * n)
-    return invert_small_ws(A, ws, pos)
-
-
-@kernel
-def invert_small_ws(A, ws, pos):
-    """:func:`invert_small` with its matrices from the scratch arena (ws, pos)
-    (:mod:`exo_pin._kernels.scratch`)."""
-    n = A.shape[0]
-    W = take2(ws, pos, n, n)
-    for i in range(n):
-        for j in range(n):
-            W[i, j] = A[i, j]
-    X = take2_zeros(ws, pos, n, n)
-    for i in range(n):
-        X[i, i] = 1.0
+    W = A.copy()
+    X = np.eye(n)
     for col in range(n):
         p = col
         best = abs(W[col, col])
@@ -62,16 +49,18 @@ def invert_small_ws(A, ws, pos):
 
 
 @kernel
-def _transpose_times(S, X, out):
-    """S^T X into out (k, n), for S (nv, k) and X (nv, n), each entry summed over rows in order."""
+def _transpose_times(S, X):
+    """S^T X, shape (k, n), for S (nv, k) and X (nv, n), each entry summed over rows in order."""
     nv, k = S.shape
     n = X.shape[1]
+    out = np.empty((k, n))
     for i in range(k):
         for j in range(n):
             acc = 0.0
             for l in range(nv):
                 acc += S[l, i] * X[l, j]
             out[i, j] = acc
+    return out
 
 
 @entry
@@ -88,36 +77,21 @@ def reduce_phase(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_limi
         (M_r, C_r, G_r, B_r, J_hm_r, S, Sdot, ok); ok is False when J_dep is singular.
     """
     nv = M.shape[0]
-    ws, pos = arena(_reduce_arena_size(nv, ind.shape[0], flat_rows.shape[0], H6.shape[0], B.shape[1]))
-    return reduce_phase_ws(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_limit, ws, pos)
-
-
-@kernel
-def _reduce_arena_size(nv, k, m, nh, nu):
-    """The arena entries :func:`reduce_phase_ws` takes (float64)."""
-    return 4 * nv * k + 3 * m * m + m * k + 2 * k * k + k * nu + k + 3 * nh * k
-
-
-@kernel
-def reduce_phase_ws(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_limit, ws, pos):
-    """:func:`reduce_phase` with its results and temporaries from the scratch arena (ws, pos)
-    (:mod:`exo_pin._kernels.scratch`): the returned matrices are views into it."""
-    nv = M.shape[0]
     m = flat_rows.shape[0]
     k = ind.shape[0]
-    S = take2_zeros(ws, pos, nv, k)
-    Sdot = take2_zeros(ws, pos, nv, k)
+    S = np.zeros((nv, k))
+    Sdot = np.zeros((nv, k))
     for j in range(k):
         S[ind[j], j] = 1.0
     ok = True
     if m > 0:
         Jf = J6.reshape(-1, nv)
         Jdf = Jd6.reshape(-1, nv)
-        J_dep = take2(ws, pos, m, m)
+        J_dep = np.empty((m, m))
         for i in range(m):
             for j in range(m):
                 J_dep[i, j] = Jf[flat_rows[i], dep[j]]
-        J_inv, ok = invert_small_ws(J_dep, ws, pos)
+        J_inv, ok = invert_small(J_dep)
         norm_dep = 0.0
         norm_inv = 0.0
         for j in range(m):
@@ -138,7 +112,7 @@ def reduce_phase_ws(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_l
                     acc += J_inv[i, l] * Jf[flat_rows[l], ind[j]]
                 S[dep[i], j] = -acc
         # S'[dep] = -J_dep^-1 (J_c' S)
-        JdS = take2_zeros(ws, pos, m, k)
+        JdS = np.zeros((m, k))
         for i in range(m):
             r = flat_rows[i]
             for j in range(k):
@@ -153,8 +127,8 @@ def reduce_phase_ws(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_l
                     acc += J_inv[i, l] * JdS[l, j]
                 Sdot[dep[i], j] = -acc
     # MS = M S, W = M S' + C S
-    MS = take2_zeros(ws, pos, nv, k)
-    W = take2_zeros(ws, pos, nv, k)
+    MS = np.zeros((nv, k))
+    W = np.zeros((nv, k))
     for i in range(nv):
         for j in range(k):
             a = 0.0
@@ -164,21 +138,17 @@ def reduce_phase_ws(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_l
                 b += M[i, l] * Sdot[l, j] + C[i, l] * S[l, j]
             MS[i, j] = a
             W[i, j] = b
-    M_r = take2(ws, pos, k, k)
-    _transpose_times(S, MS, M_r)  # S^T M S
-    C_r = take2(ws, pos, k, k)
-    _transpose_times(S, W, C_r)  # S^T (M S' + C S)
-    B_r = take2(ws, pos, k, B.shape[1])
-    _transpose_times(S, B, B_r)  # S^T B_a
-    G_r = take(ws, pos, k)
-    _transpose_times(S, G.reshape((nv, 1)), G_r.reshape((k, 1)))  # S^T G
+    M_r = _transpose_times(S, MS)  # S^T M S
+    C_r = _transpose_times(S, W)  # S^T (M S' + C S)
+    B_r = _transpose_times(S, B)  # S^T B_a
+    G_r = _transpose_times(S, G.reshape((nv, 1))).reshape(k)  # S^T G
     for i in range(k):  # symmetric to round-off already; make it exact
         for j in range(i + 1, k):
             s = 0.5 * (M_r[i, j] + M_r[j, i])
             M_r[i, j] = s
             M_r[j, i] = s
     nh = H6.shape[0]
-    J_hm = take2_zeros(ws, pos, 3 * nh, k)
+    J_hm = np.zeros((3 * nh, k))
     for c in range(nh):
         for i in range(3):
             row = planar[i]
@@ -200,41 +170,18 @@ def reduce_phase_planar(
     contact_ids (n_contacts,), hm_ids (n_interaction,): frame ids; J6, Jd6, H6: work arrays
     (filled, as :func:`reduce_phase` takes them). Returns what :func:`reduce_phase` returns.
     """
-    ws, pos = arena(
-        _planar_arena_size(q.shape[0], JT.shape[0], contact_ids.shape[0] + hm_ids.shape[0])
-        + _reduce_arena_size(q.shape[0], ind.shape[0], flat_rows.shape[0], hm_ids.shape[0], B.shape[1])
-    )
-    return reduce_phase_planar_ws(
-        JT, JI, FT, FP, KS, q, v, contact_ids, hm_ids, B, flat_rows, dep, ind, planar, cond_limit, J6, Jd6,
-        H6, ws, pos,
-    )  # fmt: skip
-
-
-@kernel
-def _planar_arena_size(nv, nj, n_frames):
-    """The arena entries :func:`reduce_phase_planar_ws` takes before :func:`reduce_phase_ws`'s."""
-    return 2 * nv * nv + 2 * nv + 6 * nj + 5 * nv + 3 * nv * n_frames
-
-
-@kernel
-def reduce_phase_planar_ws(
-    JT, JI, FT, FP, KS, q, v, contact_ids, hm_ids, B, flat_rows, dep, ind, planar, cond_limit, J6, Jd6,
-    H6, ws, pos,
-):  # fmt: skip
-    """:func:`reduce_phase_planar` with its results and temporaries from the scratch arena
-    (ws, pos) (:mod:`exo_pin._kernels.scratch`): the returned matrices are views into it."""
     nv = q.shape[0]
     _kpl.forward(JT, JI, q, v, KS)
-    M = take2(ws, pos, nv, nv)
-    C = take2(ws, pos, nv, nv)
-    G = take(ws, pos, nv)
-    nle = take(ws, pos, nv)
-    work = take2(ws, pos, JT.shape[0], 6)
+    M = np.empty((nv, nv))
+    C = np.empty((nv, nv))
+    G = np.empty(nv)
+    nle = np.empty(nv)
+    work = np.empty((JT.shape[0], 6))
     _kpl.mass_matrix(JT, JI, KS, M, work)
     _kpl.bias_terms(JT, JI, KS, nle, G, work)
-    _kpl.coriolis_matrix_ws(JT, JI, KS, C, ws, pos)
+    _kpl.coriolis_matrix(JT, JI, KS, C)
     for c in range(contact_ids.shape[0]):
-        _kpl.spatial_rows(JI, FT, FP, KS, contact_ids[c], J6[c], Jd6[c], True, ws, pos)
+        _kpl.spatial_rows(JI, FT, FP, KS, contact_ids[c], J6[c], Jd6[c], True)
     for c in range(hm_ids.shape[0]):
-        _kpl.spatial_rows(JI, FT, FP, KS, hm_ids[c], H6[c], H6[c], False, ws, pos)
-    return reduce_phase_ws(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_limit, ws, pos)
+        _kpl.spatial_rows(JI, FT, FP, KS, hm_ids[c], H6[c], H6[c], False)
+    return reduce_phase(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_limit)

@@ -55,7 +55,6 @@ import numpy as np
 
 from .. import _validate, constrained
 from .._kernels import arc as _ka
-from .._kernels import scratch as _ks
 from .._kernels.arc import arc_after_allocation, arc_before_allocation
 from ..exceptions import ParameterError
 from ..hydraulics import load_force, lumped_terms, moment_arm, reduced_friction_matrix
@@ -481,7 +480,6 @@ def _fused_tick_spec(exo, phase: Phase, params, g: ARCGains, dt: float):
         np.zeros((len(idx.contact_ids), 6, nv)),
         np.zeros((len(idx.contact_ids), 6, nv)),
         np.zeros((len(idx.hm_ids), 6, nv)),
-        *_ks.make_arena(_ks.tick_arena_size(nv, tree.JT.shape[0])),  # the tick's scratch arena (ws, pos)
     )
     return head, k
 

@@ -47,7 +47,6 @@ from scipy.linalg.lapack import dgesv as _dgesv
 
 from .. import _validate, constrained
 from .._kernels import intent as _ki
-from .._kernels import scratch as _ks
 from ..exceptions import ClosureError, ParameterError
 from ..interface import InterfaceParameters, exo_interaction_state, wrap_angle
 from ..phases import Phase
@@ -231,8 +230,6 @@ class ForceIntentInference:
         )
         self._idx = constrained.phase_data(self.exo, phase)
         self._spec = self._compiled_spec() if self.backend == "compiled" else None
-        if self._spec is not None:  # the compiled update's scratch arena, reused every sample
-            self._arena = _ks.make_arena(_ks.tick_arena_size(self.exo.model.nv, self._spec[0].JT.shape[0]))
         if switching:
             self.filter.phase_switched(phase.name)
 
@@ -332,7 +329,7 @@ class ForceIntentInference:
         status = _ki.farc_intent(
             tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, F, rows, self.dt, self.x1, est.theta, est.gains,
             est.lower, est.upper, K1Kf, self.x_m, q, hm_ids, cfr, crow, ctg, m.q, self.K_f,
-            self.feedforward, self.xh_ref, *self._arena,
+            self.feedforward, self.xh_ref,
         )  # fmt: skip
         self.q_m = q
         if status != _ki.OK:
@@ -354,7 +351,7 @@ class ForceIntentInference:
         farc = (
             tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, rows, self.x1, est.theta, est.gains, est.lower,
             est.upper, K1Kf, self.x_m, self.q_m, hm_ids, cfr, crow, ctg, self.K_f, self.xh_ref,
-            np.array([self.dt, self.feedforward]), *self._arena,
+            np.array([self.dt, self.feedforward]),
         )  # fmt: skip
         return farc, self.filter.kernel_state()
 
