@@ -14,15 +14,9 @@ import pytest
 from exo_pin.exceptions import ParameterError
 from exo_pin.human import WalkingMotion, WalkingPattern
 from exo_pin.human.wearer import WearerLoad
-from exo_pin.model import ExoModel
 from exo_pin.walk import WalkParameters
 
 HEIGHT, G = 0.9, 9.81
-
-
-@pytest.fixture(scope="module")
-def exo():
-    return ExoModel.from_urdf()
 
 
 @pytest.fixture(scope="module")
