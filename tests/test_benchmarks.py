@@ -1,5 +1,6 @@
 """The benchmark suite (benchmarks/): its MuJoCo twin is the same multibody as our Pinocchio
-model, run.py writes every figure, reproduce_wall.py's memory sampler sees a process tree.
+model, run.py writes every figure, reproduce_wall.py's memory sampler sees a process tree,
+profile_loop.py names numba's kernels.
 Structure and equivalence only: no timing is asserted (the machine is shared and noisy)."""
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import mujoco_model as MJ  # noqa: E402
+import profile_loop  # noqa: E402
 import reproduce_wall  # noqa: E402
 from timing import summarize, time_pair, time_pair_ratio  # noqa: E402
 
@@ -252,3 +254,14 @@ def test_reproduce_command_runs_this_checkout(tmp_path):
         "--jobs",
         "2",
     ]
+
+
+def test_profile_loop_names_numba_kernels_and_reads_perf_rows():
+    """benchmarks/profile_loop.py: a compiled kernel's mangled symbol (as perf shows it through
+    the map) reads back as module.function, other symbols pass through."""
+    from exo_pin._kernels.linalg import lapack_solve
+
+    lapack_solve(np.eye(2), np.ones(2))  # compiles (or loads) the Python-callable twin
+    (cres,) = lapack_solve.twin.overloads.values()
+    assert profile_loop._short(cres.fndesc.mangled_name) == "linalg.lapack_solve__py"
+    assert profile_loop._short("__sincos_fma") == "__sincos_fma"
