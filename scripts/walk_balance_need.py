@@ -1,5 +1,5 @@
-"""The back force an ideal exoskeleton would need on a walk: docs/walk.md, "What an ideal
-exoskeleton would need".
+"""The back force an ideal exoskeleton would need on a walk: docs/walk.md, "Why the feet tip:
+what an ideal exoskeleton would need".
 
     PYTHONPATH=. python scripts/walk_balance_need.py --walk-speed 1.0 --steps 20 --payload 20
     PYTHONPATH=. python scripts/walk_balance_need.py --steps 4 --payload 20 --pendulum-height 0.9

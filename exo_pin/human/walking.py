@@ -360,14 +360,27 @@ def _clinical_leg(gait: GaitReference, s):
     return a["hip"].q, a["knee"].q, a["ankle"].q
 
 
+def _pace_x(pattern: WalkingPattern, sigma_r):
+    """The hip's x [m] at the gait's pace on the right-foot clock sigma_r: midway between the
+    footprints at the middle of each double support."""
+    L, D = pattern.step_length, pattern.double_support
+    return 2.0 * L * (sigma_r - 1.0 - 0.5 * D) + 0.5 * L
+
+
+def _footprint_x(L: float, n, side: int):
+    """x [m] of the footprint of the stance that began at clock value n (side 0 left, 1 right;
+    L the step length)."""
+    return 2.0 * L * n - (L if side == 1 else 0.0)
+
+
 def _pelvis(
     pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, sigma_r, drop: float, offset=None
 ):
     """Hip point (x, y) [m], arrays like sigma_r (the right-foot clock); ``offset``: a function of
     sigma_r added to x (:func:`_pendulum_offset`), or None."""
     sigma_r = np.asarray(sigma_r, dtype=float)
-    L, D = pattern.step_length, pattern.double_support
-    x = 2.0 * L * (sigma_r - 1.0 - 0.5 * D) + 0.5 * L
+    D = pattern.double_support
+    x = _pace_x(pattern, sigma_r)
     g = np.mod(sigma_r, 0.5)  # the height repeats every step (equal legs)
     bridge = g < D
     y = np.empty_like(g)
@@ -421,10 +434,9 @@ def _pendulum_offset(pattern: WalkingPattern, geo: LegGeometry, h: float):
     L = pattern.step_length
     p = np.zeros_like(te)
     for k, (share, sigma) in enumerate(((left, sigma_r - 0.5), (1.0 - left, sigma_r))):
-        X = 2.0 * L * np.floor(sigma) - (L if k == 1 else 0.0)  # the stance's footprint (_foot)
+        X = _footprint_x(L, np.floor(sigma), k)  # the stance's footprint
         p += share * (X + cop[:, k])
-    D = pattern.double_support
-    x_pace = 2.0 * L * (sigma_r - 1.0 - 0.5 * D) + 0.5 * L  # _pelvis's x
+    x_pace = _pace_x(pattern, sigma_r)
     a = math.exp(-math.sqrt(_GRAVITY / pattern.pendulum_height) * h)
 
     def backward(u):  # xi' = omega (xi - u), xi = u at the horizon's end
@@ -472,7 +484,7 @@ def _foot(pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, sigma,
     L = pattern.step_length
     n = np.floor(sigma)
     f = sigma - n
-    X = 2.0 * L * n - (L if side == 1 else 0.0)  # footprint of the stance that began at sigma = n
+    X = _footprint_x(L, n, side)  # footprint of the stance that began at sigma = n
     ff, ho, to = pattern.foot_flat, pattern.heel_off, pattern.stance_fraction
     x = np.empty_like(sigma)
     y = np.empty_like(sigma)
@@ -518,7 +530,7 @@ def _swing(pattern, gait, geo, n, f, side, pelvis):
     to = pattern.stance_fraction
     tau = 1.0 - to
     u = (f - to) / tau
-    X0 = 2.0 * L * n - (L if side == 1 else 0.0)
+    X0 = _footprint_x(L, n, side)
     X1 = X0 + 2.0 * L
     th0, th1 = -pattern.toe_off_angle, pattern.heel_strike_angle
     one = np.ones_like(u)
