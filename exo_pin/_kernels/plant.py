@@ -274,7 +274,7 @@ def planar_supported(si):
 
 @kernel
 def stage_views(W, si, nv, nj):
-    """Views of W's blocks for :func:`_stage_core` ((hp, B, gains, aux, friction, wearer), and
+    """Views of W's blocks for :func:`_stages` ((hp, B, gains, aux, friction, wearer), and
     the work arrays in its scratch block): made once per compiled call (about 0.5 us)."""
     m = si[I_M]
     hp, B, gains, aux = packed_views(W, nv)
@@ -323,79 +323,104 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
     """The plant's state derivative at xs into K[row] on the planar kernel (as
     :func:`plant_stage`, without the RK4 update). Returns OK, NON_FINITE, NOT_PD or SINGULAR."""
     nv = state_nv(xs.shape[0], si)
-    consts, ws = stage_views(W, si, nv, JT.shape[0])
-    return _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, K[row], 0, si)
+    views = stage_views(W, si, nv, JT.shape[0])
+    Hh = np.empty((2, 9))
+    for i in range(9):
+        Hh[0, i] = h_pose[i]
+        Hh[1, i] = h_vel[i]
+    return _stages(xs, u, 0.0, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, xs, xs, views, si, row)[0]
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _stage_core(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, consts, ws, si, dx, hs, extras):
-    """:func:`planar_stage` with W's views made (:func:`stage_views`); the derivative into dx.
-    hs: which of the step's stage times (0, 1, 2: t, t + dt/2, t + dt) for the wearer's loads.
-    extras: None for the packaged plant's features (cavitation; no valve dynamics, sliding
-    contacts, wearer's loads: numba compiles only them), else si (each looked up at run time)."""
-    nv = state_nv(xs.shape[0], si)
+def _stages(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views, extras, row):
+    """The plant's stages with W's views made (:func:`stage_views`): with ``row`` < 0 the four
+    stages of an RK4 step from x (:func:`planar_rk4_in`; the human at t, t + dt/2, t + dt in
+    Hh's rows 0..5), else one stage, the derivative at x into K[row] (the human in Hh's rows 0,
+    1). The views' tuples are taken apart once per call, not per stage. extras: None for the
+    packaged plant's features (cavitation; no valve dynamics, sliding contacts, wearer's
+    loads: numba compiles only them), else si (each looked up at run time). Returns (status,
+    stage) as :func:`planar_rk4`."""
+    nv = state_nv(x.shape[0], si)
+    consts, ws = views
     hp, B, gains, aux, friction, wearer = consts
     M, nle, G, rhs, ev, Jh, Jc, gamma, Jf, af, pose, work, L, X, y, A, b, Jforce = ws
     valve_dynamics = si[I_VALVE] != 0
     m = si[I_M]
-    q = xs[0:nv]
-    v = xs[nv : 2 * nv]
     tau, F, ep, lam = output_views(aux, m)
-    finite = nan_sum(xs, 2 * nv)
-    if finite != 0.0:
-        return NON_FINITE
-    _kpl.forward(JT, JI, q, v, KS)
-    if extras is None:  # actuation's path with cavitation, without valve dynamics
-        s = 2 * nv
-        c = void_offset(nv, si)
-        cavitating_rhs(
-            hp, xs[nv - 6 : nv], xs[s - 6 : s], xs[s : s + 6], xs[s + 6 : s + 12], u, xs[c : c + 6],
-            xs[c + 6 : c + 12], tau, dx[s : s + 6], dx[s + 6 : s + 12], dx[c : c + 6], dx[c + 6 : c + 12],
-        )  # fmt: skip
-        finite += nan_sum(tau, 6)
-    else:
-        finite += actuation(hp, xs, u, nv, valve_dynamics, tau, dx, si)
-    _kpl.mass_matrix(JT, JI, KS, M, work)
-    _kpl.bias_terms(JT, JI, KS, nle, G, work)
-    actuated_force(B, tau, nle, rhs)
-    if si[I_HUMAN] != 0:
-        planar_interface_kinematics(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev, pose)
-        finite += interface_force(h_pose, h_vel, ep, ev, Jh, gains, si, F, rhs)
-        if extras is not None:
-            if wearer[0] != 0.0:
-                finite += wearer_plate_force(wearer, hs, ep, Jh, rhs)
-    else:
-        F[:] = 0.0
-    if finite != 0.0:  # NaN: something above was not finite
-        return NON_FINITE
-    for c in range(2):
-        f = fr[c]
-        if f >= 0:
-            _kpl.frame_jacobian(JI, FT, FP, KS, f, Jf[c])
-            _kpl.frame_drift(FT, FP, KS, f, af[c])
-    for r in range(m):
-        pr = _planar_row(si[I_ROWS + r])
-        c = si[I_ROWS + m + r]
-        for i in range(nv):
-            Jc[r, i] = Jf[c, pr, i]
-        gamma[r] = af[c, pr]
-    sliding = False
-    if extras is not None:
+    w_aux = _aux_offset(nv)
+    for stage in range(4 if row < 0 else 1):
+        # hs: which of the step's stage times (0, 1, 2: t, t + dt/2, t + dt), for the
+        # wearer's loads and the human's rows
+        hs = 0 if stage == 0 else (1 if stage < 3 else 2)
+        xs_ = x if stage == 0 else xs
+        dx = K[stage] if row < 0 else K[row]
+        h_pose = Hh[2 * hs]
+        h_vel = Hh[2 * hs + 1]
+        q = xs_[0:nv]
+        v = xs_[nv : 2 * nv]
+        finite = nan_sum(xs_, 2 * nv)
+        if finite != 0.0:
+            return NON_FINITE, stage
+        _kpl.forward(JT, JI, q, v, KS)
+        if extras is None:  # actuation's path with cavitation, without valve dynamics
+            s = 2 * nv
+            c = void_offset(nv, si)
+            cavitating_rhs(
+                hp, xs_[nv - 6 : nv], xs_[s - 6 : s], xs_[s : s + 6], xs_[s + 6 : s + 12], u, xs_[c : c + 6],
+                xs_[c + 6 : c + 12], tau, dx[s : s + 6], dx[s + 6 : s + 12], dx[c : c + 6], dx[c + 6 : c + 12],
+            )  # fmt: skip
+            finite += nan_sum(tau, 6)
+        else:
+            finite += actuation(hp, xs_, u, nv, valve_dynamics, tau, dx, si)
+        _kpl.mass_matrix(JT, JI, KS, M, work)
+        _kpl.bias_terms(JT, JI, KS, nle, G, work)
+        actuated_force(B, tau, nle, rhs)
+        if si[I_HUMAN] != 0:
+            planar_interface_kinematics(JT, JI, FT, FP, KS, fr, v, Jh, ep, ev, pose)
+            finite += interface_force(h_pose, h_vel, ep, ev, Jh, gains, si, F, rhs)
+            if extras is not None:
+                if wearer[0] != 0.0:
+                    finite += wearer_plate_force(wearer, hs, ep, Jh, rhs)
+        else:
+            F[:] = 0.0
+        if finite != 0.0:  # NaN: something above was not finite
+            return NON_FINITE, stage
+        for c in range(2):
+            f = fr[c]
+            if f >= 0:
+                _kpl.frame_jacobian(JI, FT, FP, KS, f, Jf[c])
+                _kpl.frame_drift(FT, FP, KS, f, af[c])
         for r in range(m):
-            sliding = sliding or friction[r] != 0.0
-    if extras is not None and sliding:  # sliding: F_x = c F_n on their normal rows, J_f = J_c + c J_x there
-        for r in range(m):
+            pr = _planar_row(si[I_ROWS + r])
             c = si[I_ROWS + m + r]
             for i in range(nv):
-                Jforce[r, i] = Jc[r, i] + friction[r] * Jf[c, 0, i]
-        status = kkt_solve_force_ws(M, rhs, Jc, Jforce, gamma, dx[nv : 2 * nv], lam, L, X, y, A, b)
-    else:
-        status = kkt_solve_ws(M, rhs, Jc, gamma, dx[nv : 2 * nv], lam, L, X, y, A, b)
-    if status != OK:
-        return status
-    for i in range(nv):
-        dx[i] = v[i]
-    return OK
+                Jc[r, i] = Jf[c, pr, i]
+            gamma[r] = af[c, pr]
+        sliding = False
+        if extras is not None:
+            for r in range(m):
+                sliding = sliding or friction[r] != 0.0
+        # sliding: F_x = c F_n on their normal rows, J_f = J_c + c J_x there
+        if extras is not None and sliding:
+            for r in range(m):
+                c = si[I_ROWS + m + r]
+                for i in range(nv):
+                    Jforce[r, i] = Jc[r, i] + friction[r] * Jf[c, 0, i]
+            status = kkt_solve_force_ws(M, rhs, Jc, Jforce, gamma, dx[nv : 2 * nv], lam, L, X, y, A, b)
+        else:
+            status = kkt_solve_ws(M, rhs, Jc, gamma, dx[nv : 2 * nv], lam, L, X, y, A, b)
+        if status != OK:
+            return status, stage
+        for i in range(nv):
+            dx[i] = v[i]
+        if row < 0:
+            if stage == 0:
+                for i in range(AUX_SIZE):
+                    aux0[i] = W[w_aux + i]
+            rk4_update(x, K, stage, dt, out if stage == 3 else xs)
+    if row < 0:
+        cavitation_update(hp, out, nv, si)
+    return OK, -1
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -414,24 +439,8 @@ def planar_rk4(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0):
 @njit(cache=True, nogil=True, inline="always")
 def planar_rk4_in(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views, extras):
     """:func:`planar_rk4` with ``views`` = :func:`stage_views`' (the compiled loop's, once per
-    call); extras: None for the packaged plant's features (see :func:`_stage_core`), else si."""
-    nv = state_nv(xs.shape[0], si)
-    w_aux = _aux_offset(nv)
-    consts, ws = views
-    for stage in range(4):
-        hs = 0 if stage == 0 else (1 if stage < 3 else 2)
-        src = x if stage == 0 else xs
-        status = _stage_core(
-            src, u, JT, JI, FT, FP, KS, fr, Hh[2 * hs], Hh[2 * hs + 1], consts, ws, si, K[stage], hs, extras
-        )
-        if status != OK:
-            return status, stage
-        if stage == 0:
-            for i in range(AUX_SIZE):
-                aux0[i] = W[w_aux + i]
-        rk4_update(x, K, stage, dt, out if stage == 3 else xs)
-    cavitation_update(consts[0], out, nv, si)
-    return OK, -1
+    call); extras: None for the packaged plant's features (see :func:`_stages`), else si."""
+    return _stages(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views, extras, -1)
 
 
 @entry
