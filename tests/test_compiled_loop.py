@@ -6,6 +6,7 @@ agree bit for bit today; the tolerance leaves room for a kernel summed in anothe
 
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import replace
 
@@ -15,6 +16,7 @@ from phase_states import consistent_state
 
 from exo_pin import phases as P
 from exo_pin import sim
+from exo_pin._kernels.jit import refcounts
 from exo_pin.compiled_loop import CompiledLoop
 from exo_pin.control.presets import build_controller
 from exo_pin.control.supervisor import ScheduleSupervisor
@@ -86,6 +88,53 @@ def test_compiled_loop_matches_the_per_step_path(exo, hyd, name, controller):
     for key, value in slow.metrics.items():
         if isinstance(value, float) and "wall" not in key and "real_time" not in key and math.isfinite(value):
             assert abs(fast.metrics[key] - value) <= RTOL * max(abs(value), 1e-12), f"metric {key}"
+
+
+def test_compiled_loop_frees_what_it_allocates(exo, hyd):
+    """The compiled loop's step and tick run without reference counting
+    (exo_pin._kernels.jit, ``refcounts``) and call kernels that allocate: numba's runtime
+    counts as many frees as allocations over a run (a kernel returning a new array to a caller
+    that does not count references would leak it)."""
+    from numba.core.runtime import _nrt_python, rtsys
+
+    _nrt_python.memsys_enable_stats()
+    for name in ("set2_lsp", "set2_dsp"):
+        scenario = load_scenario(SCENARIOS / f"{name}.toml").with_times(0.02)
+        s = build_run(scenario, "FARC+C2", exo=exo, hydraulics=hyd)
+        sim.simulate(s.plant, s.controller, s.x0, s.options, controller_exo=s.controller_exo)  # compiled
+        before = rtsys.get_allocation_stats()
+        s = build_run(scenario, "FARC+C2", exo=exo, hydraulics=hyd)
+        sim.simulate(s.plant, s.controller, s.x0, s.options, controller_exo=s.controller_exo)
+        after = rtsys.get_allocation_stats()
+        allocs = after.alloc - before.alloc
+        frees = after.free - before.free
+        assert allocs > 1000, f"{name}: {allocs} allocations counted in 200 steps (statistics off?)"
+        assert frees == allocs, f"{name}: {allocs} arrays allocated, {frees} freed"
+        assert after.mi_alloc - before.mi_alloc == after.mi_free - before.mi_free, f"{name}: meminfos leaked"
+    # and every kernel the loop compiled that returns an array is marked refcounts=True
+    returning = []
+    for module in ("allocation", "arc", "filters", "human", "hydraulics", "intent", "interface", "linalg", "loop",
+                   "planar", "plant", "reduction"):  # fmt: skip
+        mod = importlib.import_module(f"exo_pin._kernels.{module}")
+        for fname, d in vars(mod).items():
+            if getattr(getattr(d, "py_func", None), "__module__", None) != mod.__name__:
+                continue
+            if d.targetoptions.get("inline", "never") != "never" or refcounts(d) is True:
+                continue
+            returning += [
+                f"{module}.{fname}"
+                for cres in d.overloads.values()
+                if _holds_array(cres.signature.return_type)
+            ]
+    assert not returning, f"kernels that return arrays without refcounts=True: {sorted(set(returning))}"
+
+
+def _holds_array(t) -> bool:
+    from numba.core import types
+
+    if isinstance(t, types.Array):
+        return True
+    return isinstance(t, types.BaseTuple) and any(_holds_array(x) for x in t.types)
 
 
 def test_compiled_loop_with_the_optional_plant_features(exo, hyd):

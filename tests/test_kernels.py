@@ -165,3 +165,60 @@ def test_lapack_solve_is_numpys_solve_bit_for_bit(rng):
         with pytest.raises(np.linalg.LinAlgError, match=r"singular|infs or NaNs") as got:
             linalg.lapack_solve(A, b)
         assert str(got.value) == str(want.value)
+
+
+_ALLOCATING_CALLS = {
+    "empty",
+    "zeros",
+    "ones",
+    "eye",
+    "array",
+    "full",
+    "empty_like",
+    "zeros_like",
+    "ascontiguousarray",
+}
+
+
+def _allocates(func) -> bool:
+    """Whether a kernel's own source makes a new array (np.empty & co., np.linalg, .copy())."""
+    import inspect
+    import textwrap
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(func)))
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call) or not isinstance(node.func, ast.Attribute):
+            continue
+        owner = node.func.value
+        if node.func.attr == "copy":
+            return True
+        if isinstance(owner, ast.Name) and owner.id == "np" and node.func.attr in _ALLOCATING_CALLS:
+            return True
+        if isinstance(owner, ast.Attribute) and owner.attr == "linalg":
+            return True
+    return False
+
+
+def test_every_allocating_kernel_counts_references():
+    """A kernel that allocates an array is marked ``refcounts=True`` (exo_pin._kernels.jit), so
+    that it still allocates and frees on numba's runtime when a kernel compiled without
+    reference counting calls it; the compiled loop's step and tick are compiled without."""
+    from exo_pin._kernels.jit import refcounts
+
+    compiled = _compiled_functions()
+    unmarked = sorted(
+        name
+        for name, d in compiled.items()
+        if d.targetoptions.get("inline", "never") == "never"
+        and _allocates(d.py_func)
+        and refcounts(d) is not True
+    )
+    assert not unmarked, f"kernels that allocate but are not marked refcounts=True: {unmarked}"
+    assert _allocates(linalg.kkt_solve.py_func) and not _allocates(
+        linalg.kkt_solve_ws.py_func
+    )  # the check sees
+    uncounted = {"loop.run_steps", "loop.cascade_tick", "plant.planar_sim_step_in"}
+    got = {name for name, d in compiled.items() if refcounts(d) is False}
+    assert got == uncounted, (
+        f"kernels compiled without reference counting: {sorted(got)}, expected {sorted(uncounted)}"
+    )

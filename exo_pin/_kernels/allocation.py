@@ -24,7 +24,7 @@ __all__ = [
 ]
 
 
-@kernel
+@kernel(refcounts=True)
 def inverse_equilibrated(A):
     """(A^-1, cond) of a small square A by Gauss-Jordan with partial pivoting.
 
@@ -56,7 +56,7 @@ def inverse_equilibrated(A):
     return X, n * big
 
 
-@kernel
+@kernel(refcounts=True)
 def solve_stacked(B, R, h, tau):
     """(P, cond): solve ``[B h; R h] P = [tau; 0]`` (k + r = 6 rows)."""
     k = B.shape[0]
@@ -78,7 +78,7 @@ def solve_stacked(B, R, h, tau):
     return P, cond
 
 
-@kernel
+@kernel(refcounts=True)
 def ratio_rows(J_L, J_R, w_L, w_R):
     """(R, cond_L, cond_R): ``R = [w_L J_L^-T, -w_R J_R^-T]`` (3, 6)."""
     X_L, cond_L = inverse_equilibrated(J_L)
@@ -91,7 +91,7 @@ def ratio_rows(J_L, J_R, w_L, w_R):
     return R, cond_L, cond_R
 
 
-@kernel
+@kernel(refcounts=True)
 def relative_columns(J_b, J_s, p_b, p_s, first):
     """Columns first..first+2 of the planar Jacobian (3, 3) of point b relative to body s.
 
@@ -118,7 +118,7 @@ def leg_jacobians(J_b, J_l, J_r, p_b, p_l, p_r):
     return relative_columns(J_b, J_l, p_b, p_l, 3), relative_columns(J_b, J_r, p_b, p_r, 6)
 
 
-@entry
+@entry(refcounts=True)
 def qp_data(B, h, tau, c, d, R, W, w_reg, p_pref):
     """(H, g, A, b) of the normalised QP of :class:`exo_pin.control.allocation.QPAllocator` (see its docstring)."""
     k = B.shape[0]

@@ -21,7 +21,7 @@ from .jit import kernel
 from .linalg import lapack_solve
 
 
-@kernel
+@kernel(refcounts=True)
 def arc_before_allocation(
     M, C, G, B, J_hm, S, q_ind, qj, P1, P2, F, q_d, v_d, a_d, y, w, v_true, use_true, delta3,
     K2, K3, L1, L2, dt, hp,
@@ -90,7 +90,7 @@ def arc_before_allocation(
     return tau_d, z3, v_ind, v_full, h, P_L, V1, V2
 
 
-@kernel
+@kernel(refcounts=True)
 def arc_after_allocation(
     P_Ld, P_Ld_prev, have_prev, P_L, z3, B, h, V1, V2, v_full, P1, P2, delta4, K4, dt, hp,
 ):  # fmt: skip
@@ -142,7 +142,7 @@ def _project(theta, gains, term, lower, upper, dt):
             theta[i] = upper[i]
 
 
-@kernel
+@kernel(refcounts=True)
 def _double_support_rows(JI, FT, FP, KS, geo, nv, even):
     """The ratio rows R (3, 6) of Eq. 40 from the kinematic state (as
     exo_pin.control.allocation.double_support_ratio_rows); (R, cond_L, cond_R)."""
@@ -185,7 +185,7 @@ def _double_support_rows(JI, FT, FP, KS, geo, nv, even):
     return ratio_rows(J_L, J_R, w_L, w_R)  # Eq. 40, division-free
 
 
-@kernel
+@kernel(refcounts=True)
 def c2_tick(
     JT, JI, FT, FP, KS, pi, pf, B_a, hp, J6, Jd6, H6, q, v_hat, P1, P2, F, q_d, v_d, a_d, y, w,
     v_true, use_true, th3, g3, lo3, up3, th4, g4, lo4, up4, P_prev, have_prev, out,

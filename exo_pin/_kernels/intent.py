@@ -23,7 +23,7 @@ _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 
 
-@kernel
+@kernel(refcounts=True)
 def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iterations, tol):
     """FARC's invkine (Eq. 37): Newton on [locked contact rows; controlled components] =
     [held poses; x_m] in all nv coordinates, q (nv,) updated in place.
@@ -102,7 +102,7 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
     return OK
 
 
-@kernel
+@kernel(refcounts=True)
 def farc_intent(
     JT, JI, FT, FP, KS, F, rows, dt, x1, theta, gains, lower, upper, K1Kf, x_m, q_m,
     hm_ids, cfr, crow, ctg, q_meas, Kf, feedforward, xh_ref,

@@ -14,6 +14,24 @@ the twin's results are the kernel's, bit for bit.
 
 Every kernel is cached on disk (``cache=True``, see :mod:`~exo_pin._kernels.cache`) and
 releases the GIL (``nogil=True``).
+
+Reference counting (``refcounts``). numba's runtime counts references to every array it
+manages: each view (``x[a:b]``, ``K[stage]``) and each array taken out of a tuple is counted
+up on creation and down when it dies, two calls with an atomic operation each. In the
+compiled loop's plant step and tick that was 15-18 % of a step (benchmarks/README.md). A
+kernel that allocates no array needs none of it: the arrays it sees are its arguments' (kept
+alive by its caller) and views of them. ``refcounts=False`` compiles a kernel without it
+(numba's ``_nrt=False``), and numba passes the setting down: its callees compile without it
+too, except those marked ``refcounts=True``. Every kernel that allocates an array or returns
+one (a view included) must be so marked: numba hands a returned array to its caller as a
+new reference, which a caller that counts references releases; returned by a kernel
+compiled without counting it was never taken, and the array would be freed under its
+owner. (A kernel without the mark is compiled once per signature, in whichever setting its
+first caller has, so it must be right in both: it takes arrays and returns numbers.)
+tests/test_kernels.py and tests/test_compiled_loop.py check the marks and that the loop
+frees every array it allocates. ``None`` (the default) takes the caller's setting, or
+numba's (counted) from Python. The arithmetic is the same either way: results are bit for
+bit the same.
 """
 
 from __future__ import annotations
@@ -25,7 +43,7 @@ from typing import Any
 from numba import njit
 from numba.core.registry import CPUDispatcher
 
-__all__ = ["KernelDispatcher", "entry", "kernel"]
+__all__ = ["KernelDispatcher", "entry", "kernel", "refcounts"]
 
 _DEFAULTS = {"nogil": True}
 _NO_WRAPPERS = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
@@ -59,22 +77,39 @@ class KernelDispatcher(CPUDispatcher):
         return self.twin(*args, **kwargs)
 
 
-def kernel(func: Callable | None = None, **options: Any):
+def _refcount_option(refcounts: bool | None) -> dict:
+    return {} if refcounts is None else {"_nrt": bool(refcounts)}
+
+
+def kernel(func: Callable | None = None, *, refcounts: bool | None = None, **options: Any):
     """Compile ``func`` (used bare or with numba options) as a kernel only other kernels call:
-    cached, without the GIL, without wrappers (:class:`KernelDispatcher`)."""
+    cached, without the GIL, without wrappers (:class:`KernelDispatcher`). ``refcounts``: see
+    the module docstring (True for a kernel that allocates, False for one whose call tree
+    should not count references, None to take the caller's)."""
 
     def wrap(f: Callable) -> KernelDispatcher:
-        dispatcher = KernelDispatcher(
-            py_func=f, locals={}, targetoptions={"nopython": True, **_DEFAULTS, **options, **_NO_WRAPPERS}
-        )
+        targetoptions = {
+            "nopython": True,
+            **_DEFAULTS,
+            **options,
+            **_refcount_option(refcounts),
+            **_NO_WRAPPERS,
+        }
+        dispatcher = KernelDispatcher(py_func=f, locals={}, targetoptions=targetoptions)
         dispatcher.enable_caching()
         return dispatcher
 
     return wrap if func is None else wrap(func)
 
 
-def entry(func: Callable | None = None, **options: Any):
+def entry(func: Callable | None = None, *, refcounts: bool | None = None, **options: Any):
     """Compile ``func`` as a kernel Python calls (and kernels may): an ordinary cached
-    ``njit`` function without the GIL."""
-    decorate = njit(cache=True, **{**_DEFAULTS, **options})
+    ``njit`` function without the GIL. ``refcounts`` as for :func:`kernel`."""
+    decorate = njit(cache=True, **{**_DEFAULTS, **options, **_refcount_option(refcounts)})
     return decorate if func is None else decorate(func)
+
+
+def refcounts(dispatcher: Any) -> bool | None:
+    """A kernel's ``refcounts`` setting (True, False, or None: the caller's)."""
+    value = dispatcher.targetoptions.get("_nrt")
+    return None if value is None else bool(value)

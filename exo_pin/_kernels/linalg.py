@@ -31,7 +31,7 @@ _KIND_D = ord("d")
 _F_INT = _nblinalg.F_INT_nptype
 
 
-@kernel
+@kernel(refcounts=True)
 def lapack_solve(A, b):
     """x (n,) = A^-1 b for A (n, n), b (n,) float64: ``numpy.linalg.solve`` as numba compiles
     it (LAPACK's dgesv on column-major copies; the same errors: LinAlgError for a non-finite
@@ -145,7 +145,7 @@ def forward_columns(L, rhs, J, X):
             X[i, c] *= inv
 
 
-@kernel
+@kernel(refcounts=True)
 def kkt_solve(M, rhs, Jc, gamma, qdd, lam):
     """:func:`kkt_solve_ws` with its scratch allocated here."""
     n = M.shape[0]

@@ -67,7 +67,7 @@ LOG_VHAT, LOG_PLD, LOG_TAUN, LOG_Z2 = 125, 134, 140, 141
 LOG_SIZE = 147
 
 
-@kernel
+@kernel(refcounts=False)
 def cascade_tick(ic, q, v, P1, P2, F, farc, flt, c2h, c2s, c1, grid, t, u):
     """One sample of a built-in cascade at time t [s] from the measurement q (9,), v (9,, used
     with ``ic[IC_TRUE_V]``), P1, P2 (6,), F (9,): the command into u (6,).
@@ -207,7 +207,7 @@ def cascade_tick(ic, q, v, P1, P2, F, farc, flt, c2h, c2s, c1, grid, t, u):
     return TICK_DONE
 
 
-@kernel
+@kernel(refcounts=True)
 def _log_row(LB, r, t, x, u, pc, Hh, human, feet_i, feet_f, ic, fc, farc, flt, c2s, c1):
     """Row r of the log block: the sample at t (the state x and command u at the start of the
     step, the plant step's first-stage outputs, the controllers' signals)."""
@@ -297,7 +297,7 @@ def _log_row(LB, r, t, x, u, pc, Hh, human, feet_i, feet_f, ic, fc, farc, flt, c
             row[LOG_Z2 + j] = z2[j]
 
 
-@entry
+@entry(refcounts=False)
 def run_steps(
     ic, fc, x, F_now, u, pc, Hh, HP, HV, T0, T1, out, feet_i, feet_f, farc, flt, c2h, c2s, c1, grid, LB, extras,
 ):  # fmt: skip

@@ -37,7 +37,7 @@ from .plant import (
 
 
 # ----------------------------------------------------------------------------- interface
-@entry
+@entry(refcounts=True)
 def interface_wrench(Hb, Hl, Hr, Jw, v, h_pose, h_vel, W, si, out):
     """The interface wrench at the current kinematics (Plant.interaction).
 
@@ -55,7 +55,7 @@ def interface_wrench(Hb, Hl, Hr, Jw, v, h_pose, h_vel, W, si, out):
 
 
 # ----------------------------------------------------------------------------- one stage
-@entry
+@entry(refcounts=True)
 def plant_stage(
     xs, u, M, nle, Jc0, Jc1, ac0, ac1, Jw, Hb, Hl, Hr, h_pose, h_vel, W, si, K, row, stage, x0, dt, xs_out
 ):
@@ -127,7 +127,7 @@ def plant_stage(
 
 
 # ----------------------------------------------------------------------------- constraint residual
-@entry
+@entry(refcounts=True)
 def constraint_residual(H0, H1, T0, T1, J0, J1, v, si, out):
     """Position and velocity residual of the locked rows (exo_pin.plant.Plant.reference_constraint_residual).
 

@@ -351,7 +351,7 @@ def bias_terms(JT, JI, KS, nle, G, work):
             G[k] = ex * acc[j, 3] + ey * acc[j, 4]
 
 
-@kernel
+@kernel(refcounts=True)
 def coriolis_matrix(JT, JI, KS, C):
     """The Christoffel-consistent Coriolis matrix ``C = sum_b m_b J_c,b^T J_c,b'`` (nv, nv)
     (``C v = nle - G``, ``M' = C + C^T``). KS from :func:`forward` at (q, v)."""
@@ -400,7 +400,7 @@ def coriolis_matrix(JT, JI, KS, C):
 
 
 # ----------------------------------------------------------------------------- composites
-@kernel
+@kernel(refcounts=True)
 def spatial_rows(JI, FT, FP, KS, f, J6, Jd6, with_dot):
     """Frame f's 6 x nv LWA Jacobian (and its time variation) as Pinocchio lays them out:
     rows vx, vy, wz from the planar kernel, rows vz, wx, wy zero (planar motion)."""

@@ -272,7 +272,7 @@ def planar_supported(si):
     return True
 
 
-@kernel
+@kernel(refcounts=True)  # returns views: see exo_pin._kernels.jit
 def stage_views(W, si, nv, nj):
     """Views of W's blocks for :func:`_stages` ((hp, B, gains, aux, friction, wearer), and
     the work arrays in its scratch block): made once per compiled call (about 0.5 us)."""
@@ -318,7 +318,7 @@ def stage_views(W, si, nv, nj):
     return consts, (M, nle, G, rhs, ev, Jh, Jc, gamma, Jf, af, pose, work, L, X, y, A, b, Jforce)
 
 
-@entry
+@entry(refcounts=True)
 def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
     """The plant's state derivative at xs into K[row] on the planar kernel (as
     :func:`plant_stage`, without the RK4 update). Returns OK, NON_FINITE, NOT_PD or SINGULAR."""
@@ -450,7 +450,7 @@ def planar_interaction(q, v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
     _interaction_here(v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out)
 
 
-@kernel
+@kernel(refcounts=True)
 def _interaction_here(v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
     """:func:`planar_interaction` with KS already at (q, v)."""
     nv = v.shape[0]
@@ -460,7 +460,7 @@ def _interaction_here(v, h_pose, h_vel, JT, JI, FT, FP, KS, fr, W, si, out):
     spring_wrench(h_pose, h_vel, out[9:18], out[18:27], gains, si[I_DAMPED] != 0, out[0:9])
 
 
-@entry
+@entry(refcounts=True)
 def planar_constraint_residual(q, v, T0, T1, JT, JI, FT, FP, KS, fr, si, out):
     """:func:`constraint_residual` on the planar kernel: T0, T1 the contacts' target placements
     (4 x 4). Writes out = (max |r|, max |J_c v|); False for a target rotation not about z."""
@@ -526,7 +526,7 @@ def planar_sim_step(
     )  # fmt: skip
 
 
-@kernel
+@kernel(refcounts=False)
 def planar_sim_step_in(
     x, u, t, t_next, dt, Hh, grid, HP, HV, inv_spacing, T0, T1, out, JT, JI, FT, FP, KS, fr, W, si, K, xs,
     aux0, info, F27, views, extras,

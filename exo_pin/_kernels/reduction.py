@@ -12,7 +12,7 @@ from . import planar as _kpl
 from .jit import entry, kernel
 
 
-@kernel
+@kernel(refcounts=True)
 def invert_small(A):
     """Inverse of a small square matrix by Gauss-Jordan with partial pivoting.
 
@@ -48,7 +48,7 @@ def invert_small(A):
     return X, True
 
 
-@kernel
+@kernel(refcounts=True)
 def _transpose_times(S, X):
     """S^T X, shape (k, n), for S (nv, k) and X (nv, n), each entry summed over rows in order."""
     nv, k = S.shape
@@ -63,7 +63,7 @@ def _transpose_times(S, X):
     return out
 
 
-@entry
+@entry(refcounts=True)
 def reduce_phase(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_limit):
     """Reduced model of a phase (DESIGN.md section 4).
 
@@ -160,7 +160,7 @@ def reduce_phase(M, C, G, B, J6, Jd6, H6, flat_rows, dep, ind, planar, cond_limi
     return M_r, C_r, G_r, B_r, J_hm, S, Sdot, ok
 
 
-@entry
+@entry(refcounts=True)
 def reduce_phase_planar(
     JT, JI, FT, FP, KS, q, v, contact_ids, hm_ids, B, flat_rows, dep, ind, planar, cond_limit, J6, Jd6, H6
 ):
