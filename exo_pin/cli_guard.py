@@ -42,8 +42,10 @@ __all__ = [
     "check_output_folder",
     "check_walk_options",
     "exit_code",
+    "fraction_option",
     "interrupt_message",
     "nonnegative_float",
+    "nonnegative_int",
     "payload_option",
     "positive_float",
     "positive_int",
@@ -237,6 +239,9 @@ def _checked(parse, accept, expected: str):
 positive_float = _checked(float, lambda v: math.isfinite(v) and v > 0, "a positive number")
 nonnegative_float = _checked(float, lambda v: math.isfinite(v) and v >= 0, "a number >= 0")
 positive_int = _checked(int, lambda v: v >= 1, "a whole number >= 1")
+nonnegative_int = _checked(int, lambda v: v >= 0, "a whole number >= 0")
+#: ``walk --first-step-fraction``: a fraction in (0, 1].
+fraction_option = _checked(float, lambda v: math.isfinite(v) and 0.0 < v <= 1.0, "a number in (0, 1]")
 #: ``walk --cadence``: steps per minute in (0, :data:`MAX_CADENCE`].
 cadence_option = _checked(
     float, lambda v: math.isfinite(v) and 0.0 < v <= MAX_CADENCE, f"steps per minute in (0, {MAX_CADENCE:g}]"

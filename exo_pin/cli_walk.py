@@ -96,6 +96,23 @@ def add_walk_arguments(parser: argparse.ArgumentParser) -> None:
         "wearer's centre of pressure (default 0: at the gait's pace, midway between the feet in double "
         "support; docs/walk.md)",
     )
+    cli_guard.number_option(
+        parser,
+        "--initiation-steps",
+        cli_guard.nonnegative_int,
+        None,
+        "N",
+        "gait initiation: the first N steps shorter, growing linearly from --first-step-fraction of the "
+        "step length to it (default 0: every step full length; docs/walk.md)",
+    )
+    cli_guard.number_option(
+        parser,
+        "--first-step-fraction",
+        cli_guard.fraction_option,
+        None,
+        "F",
+        "the first step's length over the step length with --initiation-steps, in (0, 1] (default 0.6)",
+    )
     cli_guard.add_walk_load_options(parser)
     parser.add_argument(
         "--html", metavar="FILE", default=None, help="also export the walk as a self-contained HTML page"
@@ -161,8 +178,17 @@ def walk_parameters(args: argparse.Namespace) -> WalkParameters:
     """
     from .walk import WalkParameters
 
+    pattern = _pattern(args)
+    if args.initiation_steps is not None:
+        pattern = replace(pattern, initiation_steps=args.initiation_steps)
+    if args.first_step_fraction is not None:
+        if not pattern.initiation_steps:
+            raise ParameterError(
+                f"--first-step-fraction {args.first_step_fraction:g}: only used with --initiation-steps N >= 1"
+            )
+        pattern = replace(pattern, first_step_fraction=args.first_step_fraction)
     params = WalkParameters(
-        pattern=_pattern(args),
+        pattern=pattern,
         contact=args.contact,
         mu=args.friction,
         wearer_mass=args.wearer_mass,

@@ -3,6 +3,8 @@ what an ideal exoskeleton would need".
 
     PYTHONPATH=. python scripts/walk_balance_need.py --walk-speed 1.0 --steps 20 --payload 20
     PYTHONPATH=. python scripts/walk_balance_need.py --steps 4 --payload 20 --pendulum-height 0.9
+    PYTHONPATH=. python scripts/walk_balance_need.py --walk-speed 1.0 --steps 20 --payload 20 \
+        --initiation-steps 2 --first-step-fraction 0.5
 
 The exoskeleton (with the pack, ``exo_pin.walk.payload_models``) moves exactly as the wearer
 (``WalkingMotion``: q, v and the acceleration by central differences on its grid) and the
@@ -41,14 +43,21 @@ def main(argv=None) -> int:
     ap.add_argument("--payload-com", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"))
     ap.add_argument("--wearer-mass", type=float, default=75.0)
     ap.add_argument("--pendulum-height", type=float, default=0.0)
+    ap.add_argument(
+        "--initiation-steps", type=int, default=0, help="gait initiation: the first N steps shorter"
+    )
+    ap.add_argument(
+        "--first-step-fraction", type=float, default=0.6, help="first step / step length (with N >= 1)"
+    )
     ap.add_argument("--margin", type=float, default=None, help="normal margin [N] (default the walk's)")
     ap.add_argument("--every", type=int, default=20, help="one sample in this many control periods")
     args = ap.parse_args(argv)
 
+    init = {"initiation_steps": args.initiation_steps, "first_step_fraction": args.first_step_fraction}
     pattern = (
-        WalkingPattern(steps=args.steps)
+        WalkingPattern(steps=args.steps, **init)
         if args.walk_speed is None
-        else WalkingPattern.at_speed(args.walk_speed, steps=args.steps)
+        else WalkingPattern.at_speed(args.walk_speed, steps=args.steps, **init)
     )
     extra = {} if args.payload_com is None else {"payload_com": tuple(args.payload_com)}
     p = WalkParameters(
@@ -84,10 +93,12 @@ def main(argv=None) -> int:
         f"{p.pattern.steps} steps at {p.pattern.speed:.3g} m/s ({p.pattern.cadence:.4g} steps/min x "
         f"{p.pattern.step_length:.3g} m), pack {p.payload_mass:g} kg at {p.payload_com}, wearer "
         f"{p.wearer_mass:g} kg, pendulum height {p.pattern.pendulum_height:g} m (pelvis lowered "
-        f"{1e3 * human.pelvis_drop:.1f} mm), margin {settings.normal_margin:g} N"
+        f"{1e3 * human.pelvis_drop:.1f} mm), margin {settings.normal_margin:g} N, initiation "
+        f"{p.pattern.initiation_steps} steps from {p.pattern.first_step_fraction:g} L"
     )
     print(
-        f"back F_x needed: RMS {rms:.1f} N, max |F_x| {np.abs(need).max():.1f} N over {len(times)} samples "
+        f"back F_x needed: RMS {rms:.1f} N, max |F_x| {np.abs(need).max():.1f} N at "
+        f"{times[np.argmax(np.abs(need))]:.3f} s ({names[int(np.argmax(np.abs(need)))]}) over {len(times)} samples "
         f"(at zero margin: {ref.relaxed}; infeasible even so: {ref.infeasible})"
     )
     labels = np.array(names)

@@ -69,6 +69,19 @@ class WalkingPattern:
             wearer's centre of pressure on the foot plates (:meth:`wearer_support`) as
             ``x'' = g / pendulum_height (x - p)``. 0 (default): the hip moves forward at the
             clock's pace, midway between the feet at the middle of each double support.
+        initiation_steps: beyond the clinical gait: gait initiation, the first N steps shorter
+            than ``step_length``, growing linearly from ``first_step_fraction`` of it (step i =
+            1..N of length ``L (f + (1 - f) (i - 1) / N)``, then L). Step 1 is the right
+            foot's footprint ahead of the left one's at clock 1 (from standing: the stance the
+            wearer starts in; from the default start: the right swing's landing), step 2 the
+            left foot's next, and so on; the hip keeps passing midway between the feet at the
+            middle of each double support (:func:`~exo_pin.human.footprints.pace_x`). The
+            cadence is unchanged, so the first steps are also slower. Walkers starting from
+            standing reach their steady speed within one to three steps (Brenière and Do,
+            J. Biomech. 19(12), 1986; Jian, Winter, Ishac and Gilchrist, Gait & Posture 1(1),
+            1993). 0 (default): every step ``step_length``.
+        first_step_fraction: the first step's length over ``step_length`` [-], in (0, 1]
+            (used with ``initiation_steps`` > 0).
     """
 
     steps: int = 6
@@ -86,6 +99,8 @@ class WalkingPattern:
     tail_fraction: float = 0.10
     start_ramp: float = 0.0
     pendulum_height: float = 0.0
+    initiation_steps: int = 0
+    first_step_fraction: float = 0.6
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, (int, np.integer)) or self.steps < 1:
@@ -131,6 +146,14 @@ class WalkingPattern:
         if x < 0.0:
             raise ParameterError(f"WalkingPattern.pendulum_height: expected a height >= 0 [m], got {x!r}")
         object.__setattr__(self, "pendulum_height", x)
+        k = self.initiation_steps
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+            raise ParameterError(f"WalkingPattern.initiation_steps: expected an integer >= 0, got {k!r}")
+        object.__setattr__(self, "initiation_steps", int(k))
+        x = finite_number("WalkingPattern.first_step_fraction", self.first_step_fraction)
+        if not 0.0 < x <= 1.0:
+            raise ParameterError(f"WalkingPattern.first_step_fraction: expected a value in (0, 1], got {x!r}")
+        object.__setattr__(self, "first_step_fraction", x)
 
     @classmethod
     def at_speed(cls, speed: float, walk_ratio: float = WALK_RATIO, **fields) -> WalkingPattern:

@@ -24,6 +24,7 @@ from .. import _validate
 from .._blas import with_limited_blas_threads
 from ..exceptions import ParameterError, UnreachableStanceError
 from ..model import INTERACTION_FRAMES, ExoModel
+from .footprints import footprint_x, pace_x, pendulum_offset, smoothstep5
 from .gait import GaitReference
 from .motion import GridMotion, read_only
 from .pattern import WalkingPattern
@@ -52,12 +53,6 @@ _PHASE_OF_FEET: dict[tuple[int, int], str] = {
     (HEEL, FLAT_FOOT): "LHS",
     (FLAT_FOOT, TOE): "RTO",
 }
-
-
-def _smoothstep5(u):
-    """Quintic smoothstep 6u^5 - 15u^4 + 10u^3 on [0, 1] (zero rate and curvature at both ends)."""
-    u = np.clip(u, 0.0, 1.0)
-    return u * u * u * (u * (6.0 * u - 15.0) + 10.0)
 
 
 def _rotate(theta, x, y):
@@ -116,7 +111,8 @@ class WalkingMotion(GridMotion):
 
     1. Feet. Each foot follows :class:`WalkingPattern`'s schedule: level and fixed on its
        footprint while flat (left footprints at ``x = 2 n L``, right at ``(2 n - 1) L``,
-       L = step length); rotating about its fixed heel from ``heel_strike_angle`` to level
+       L = step length; with ``initiation_steps`` the first steps shorter,
+       :func:`~exo_pin.human.footprints.footprint_x`); rotating about its fixed heel from ``heel_strike_angle`` to level
        (quintic smoothstep) after heel strike; about its fixed toe from level to
        ``-toe_off_angle`` before toe off. In swing the sole pose is the clinical one -- the
        gait's hip, knee, ankle angles (:class:`GaitReference`, the leg's own stride clock)
@@ -131,7 +127,7 @@ class WalkingMotion(GridMotion):
        Hermite matching value and slope), lowered by the constant that keeps every knee at least
        ``min_knee_flexion`` bent over the whole walk (bisection). With
        ``pattern.pendulum_height`` > 0 the hip's x is instead a linear inverted pendulum on the
-       wearer's centre of pressure (:func:`_pendulum_offset`; the swing foot is still carried
+       wearer's centre of pressure (:func:`~exo_pin.human.footprints.pendulum_offset`; the swing foot is still carried
        from the hip at the gait's pace).
     3. Joints. Each leg's planar two-link inverse kinematics from the hip to its ankle
        (knee forward) gives the thigh and shank angles, so the foot poses of step 1 hold
@@ -232,7 +228,7 @@ class WalkingMotion(GridMotion):
         sigma_r = pattern.start_fraction + pattern.clock(t) / T
         sigma_l = sigma_r - 0.5
 
-        offset = _pendulum_offset(pattern, geo, h) if pattern.pendulum_height > 0.0 else None
+        offset = pendulum_offset(pattern, geo, h) if pattern.pendulum_height > 0.0 else None
 
         def clinical_hip(s):  # the swing foot is carried from the clinical pelvis height
             return _pelvis(pattern, gait, geo, s, 0.0)
@@ -360,27 +356,14 @@ def _clinical_leg(gait: GaitReference, s):
     return a["hip"].q, a["knee"].q, a["ankle"].q
 
 
-def _pace_x(pattern: WalkingPattern, sigma_r):
-    """The hip's x [m] at the gait's pace on the right-foot clock sigma_r: midway between the
-    footprints at the middle of each double support."""
-    L, D = pattern.step_length, pattern.double_support
-    return 2.0 * L * (sigma_r - 1.0 - 0.5 * D) + 0.5 * L
-
-
-def _footprint_x(L: float, n, side: int):
-    """x [m] of the footprint of the stance that began at clock value n (side 0 left, 1 right;
-    L the step length)."""
-    return 2.0 * L * n - (L if side == 1 else 0.0)
-
-
 def _pelvis(
     pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, sigma_r, drop: float, offset=None
 ):
     """Hip point (x, y) [m], arrays like sigma_r (the right-foot clock); ``offset``: a function of
-    sigma_r added to x (:func:`_pendulum_offset`), or None."""
+    sigma_r added to x (:func:`~exo_pin.human.footprints.pendulum_offset`), or None."""
     sigma_r = np.asarray(sigma_r, dtype=float)
     D = pattern.double_support
-    x = _pace_x(pattern, sigma_r)
+    x = pace_x(pattern, sigma_r)
     g = np.mod(sigma_r, 0.5)  # the height repeats every step (equal legs)
     bridge = g < D
     y = np.empty_like(g)
@@ -399,74 +382,6 @@ def _pelvis(
     return x, y - drop
 
 
-#: Gravity of the wearer's pendulum [m/s^2] and how far past the walk's end its centre of
-#: pressure is continued [s] (the divergent component's backward integral forgets the horizon
-#: as exp(-omega t): at 4 s and omega ~ 3.3 rad/s, 2e-6 of it).
-_GRAVITY, _PENDULUM_HORIZON = 9.81, 4.0
-
-
-def _pendulum_offset(pattern: WalkingPattern, geo: LegGeometry, h: float):
-    """The hip's forward offset [m] from the gait's pace (:func:`_pelvis` without it), as a
-    function of the right-foot clock sigma_r, for a linear inverted pendulum of height
-    ``pattern.pendulum_height`` driven by the wearer's centre of pressure
-    (:meth:`WalkingPattern.wearer_support` on the footprints of :func:`_foot`):
-    ``x'' = omega^2 (x - p)``, omega^2 = g / height (Kajita et al., "The 3D linear inverted
-    pendulum mode", IROS 2001). Its bounded solution comes from the divergent component of
-    motion xi = x + x'/omega (Englsberger, Ott and Albu-Schaeffer, IEEE T-RO 31(2), 2015):
-    ``xi' = omega (xi - p)`` integrated backward from past the walk's end (p continued on the
-    gait's clock for :data:`_PENDULUM_HORIZON`), then ``x' = omega (xi - x)`` forward from
-    ``x(0) = xi(0)``; both steps exact for p piecewise constant at the midpoints of a grid of
-    spacing ``h`` [s]. The offset is interpolated linearly in sigma_r between the grid's points.
-
-    The start (with a start ramp T > 0): standing, the plates' p(0) lies on the leading heel,
-    far ahead of the standing hip, and ``xi(0)`` ahead of that. Before the first step the drive
-    gets an anticipatory shift ``c1 (1 - s(t / T)) + c2 (1 - s(2 t / T))`` (s the quintic
-    smoothstep; gone after T), c1 and c2 such that ``x(0) = p(0) = xi(0)`` = the hip of the walk
-    at pace at t = 0 (midway between the feet): the wearer starts at rest, velocity and
-    acceleration zero, as a walker's centre of pressure first moves back before the first step
-    (Jian, Winter, Ishac and Gilchrist, Gait & Posture 1(1), 1993). The shift is the pendulum's
-    only; the plates' loads (:class:`~exo_pin.human.wearer.WearerLoad`) do not have it."""
-    from scipy.signal import lfilter
-
-    te = np.arange(round((pattern.duration + _PENDULUM_HORIZON) / h) + 1) * h
-    sigma_r = pattern.start_fraction + pattern.clock(te) / pattern.stride_time
-    left, cop = pattern.wearer_support(sigma_r, ((geo.heel, geo.toe), (geo.heel, geo.toe)))
-    L = pattern.step_length
-    p = np.zeros_like(te)
-    for k, (share, sigma) in enumerate(((left, sigma_r - 0.5), (1.0 - left, sigma_r))):
-        X = _footprint_x(L, np.floor(sigma), k)  # the stance's footprint
-        p += share * (X + cop[:, k])
-    x_pace = _pace_x(pattern, sigma_r)
-    a = math.exp(-math.sqrt(_GRAVITY / pattern.pendulum_height) * h)
-
-    def backward(u):  # xi' = omega (xi - u), xi = u at the horizon's end
-        out = np.empty_like(u)
-        out[-1] = u[-1]
-        out[:-1] = lfilter([1.0 - a], [1.0, -a], (0.5 * (u[1:] + u[:-1]))[::-1], zi=[a * u[-1]])[0][::-1]
-        return out
-
-    xi = backward(p)
-    if pattern.start_ramp > 0.0:  # the anticipatory shift: at rest at x(0) = p(0) = the standing hip
-        T = pattern.start_ramp
-        shapes = np.stack([1.0 - _smoothstep5(te / T), 1.0 - _smoothstep5(2.0 * te / T)])
-        xis = np.stack([backward(u) for u in shapes])
-        c = np.linalg.solve(
-            np.array([shapes[:, 0], xis[:, 0]]), np.array([x_pace[0] - p[0], x_pace[0] - xi[0]])
-        )
-        p, xi = p + c @ shapes, xi + c @ xis
-    xm = 0.5 * (xi[1:] + xi[:-1])
-    x = np.empty_like(p)
-    x[0] = xi[0]
-    x[1:] = lfilter([1.0 - a], [1.0, -a], xm, zi=[a * xi[0]])[0]
-    dx = x - x_pace
-    grid = np.maximum.accumulate(sigma_r)
-
-    def offset(s):
-        return np.interp(np.asarray(s, dtype=float), grid, dx)
-
-    return offset
-
-
 def _clinical_height(gait: GaitReference, geo: LegGeometry, s):
     """Hip height [m] of the clinical stance leg at its stride fraction(s) s (trunk upright),
     the foot resting on its heel (foot angle phi_f > 0) or toe (phi_f < 0):
@@ -481,10 +396,9 @@ def _clinical_height(gait: GaitReference, geo: LegGeometry, s):
 def _foot(pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, sigma, side: int, pelvis):
     """Sole pose (x, y, theta) and state of one foot (side 0 left, 1 right) at its clock sigma."""
     sigma = np.asarray(sigma, dtype=float)
-    L = pattern.step_length
     n = np.floor(sigma)
     f = sigma - n
-    X = _footprint_x(L, n, side)  # footprint of the stance that began at sigma = n
+    X = footprint_x(pattern, n, side)  # footprint of the stance that began at sigma = n
     ff, ho, to = pattern.foot_flat, pattern.heel_off, pattern.stance_fraction
     x = np.empty_like(sigma)
     y = np.empty_like(sigma)
@@ -492,7 +406,7 @@ def _foot(pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, sigma,
     state = np.empty(sigma.shape, dtype=np.int8)
     # heel pivot
     m = f < ff
-    th_h = pattern.heel_strike_angle * (1.0 - _smoothstep5(f[m] / ff))
+    th_h = pattern.heel_strike_angle * (1.0 - smoothstep5(f[m] / ff))
     rx, ry = _rotate(th_h, geo.heel, 0.0)
     x[m], y[m], th[m], state[m] = X[m] + geo.heel - rx, -ry, th_h, HEEL
     # flat
@@ -500,7 +414,7 @@ def _foot(pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, sigma,
     x[m], y[m], th[m], state[m] = X[m], 0.0, 0.0, FLAT_FOOT
     # toe pivot
     m = (f >= ho) & (f < to)
-    th_t = -pattern.toe_off_angle * _smoothstep5((f[m] - ho) / (to - ho))
+    th_t = -pattern.toe_off_angle * smoothstep5((f[m] - ho) / (to - ho))
     rx, ry = _rotate(th_t, geo.toe, 0.0)
     x[m], y[m], th[m], state[m] = X[m] + geo.toe - rx, -ry, th_t, TOE
     # swing
@@ -530,8 +444,8 @@ def _swing(pattern, gait, geo, n, f, side, pelvis):
     to = pattern.stance_fraction
     tau = 1.0 - to
     u = (f - to) / tau
-    X0 = _footprint_x(L, n, side)
-    X1 = X0 + 2.0 * L
+    X0 = footprint_x(pattern, n, side)
+    X1 = footprint_x(pattern, n + 1.0, side) if pattern.initiation_steps else X0 + 2.0 * L
     th0, th1 = -pattern.toe_off_angle, pattern.heel_strike_angle
     one = np.ones_like(u)
     rx, ry = _rotate(th0, geo.toe, 0.0)
@@ -548,7 +462,7 @@ def _swing(pattern, gait, geo, n, f, side, pelvis):
     h00, h10 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u
     h01, h11 = -2 * u3 + 3 * u2, u3 - u2
     warped = G + (P0 - G0) * h00 - dG0 * h10 + (P1 - G1) * h01 - dG1 * h11
-    line = P0 + (P1 - P0) * _smoothstep5(u)
+    line = P0 + (P1 - P0) * smoothstep5(u)
     out = line + pattern.swing_scale * (warped - line)
     out[1] += pattern.swing_lift * 16.0 * u2 * (1.0 - u) ** 2
     return out[0], out[1], out[2]

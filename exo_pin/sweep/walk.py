@@ -6,30 +6,33 @@ A walk sweep spec has ``task = "walk"`` instead of ``scenario = ...``; ``control
 ``[parameters]`` are as for a scenario sweep (:mod:`exo_pin.sweep`). The keys
 (:data:`WALK_KEYS`) follow ``exo-pin walk``'s options:
 
-=====================  ============================  =============================================
-key                    ``exo-pin walk``              value
-=====================  ============================  =============================================
-``steps``              ``--steps``                   integer >= 1 (default 6; grid only)
-``speed_m_per_s``      ``--walk-speed``              walking speed [m/s] > 0: cadence and step
-                                                     length by the walk ratio
-                                                     (:meth:`~exo_pin.human.WalkingPattern.at_speed`)
-``walk_ratio``         ``--walk-ratio``              with ``speed_m_per_s``: step length / cadence
-                                                     [m/(steps/min)] (default 0.006)
-``cadence``            ``--cadence``                 steps/min in (0, 240] (not with the speed)
-``step_length``        ``--step-length``             [m] > 0 (not with the speed)
-``payload_kg``         ``--payload``                 the pack [kg] in [0, 100]
-``payload_com_m``      (Python)                      its centre of mass, 3 numbers [m] (grid only)
-``payload_known``      ``--payload-unknown``         true / false (grid only)
-``wearer_mass_kg``     ``--wearer-mass``             [kg] >= 0
-``mu``                 ``--friction``                the ground's friction coefficient > 0
-``pendulum_height_m``  ``--pendulum-height``         the wearer's hip as an inverted pendulum [m]
-                                                     >= 0 (0: at the gait's pace)
-``contact``            ``--contact``                 ``"unilateral"`` or ``"phase"`` (grid only)
-``log_rate``           ``--log-rate``                [Hz], 10 kHz / a whole number, <= 1000 here
-``model.urdf``,        ``--urdf``                    a file (relative: to the current folder, else
-``model.hydraulics``                                 to the spec's); ``exo-pin sweep --urdf`` sets
-                                                     ``model.urdf``
-=====================  ============================  =============================================
+=======================  ============================  =============================================
+key                      ``exo-pin walk``              value
+=======================  ============================  =============================================
+``steps``                ``--steps``                   integer >= 1 (default 6; grid only)
+``speed_m_per_s``        ``--walk-speed``              walking speed [m/s] > 0: cadence and step
+                                                       length by the walk ratio
+                                                       (:meth:`~exo_pin.human.WalkingPattern.at_speed`)
+``walk_ratio``           ``--walk-ratio``              with ``speed_m_per_s``: step length / cadence
+                                                       [m/(steps/min)] (default 0.006)
+``cadence``              ``--cadence``                 steps/min in (0, 240] (not with the speed)
+``step_length``          ``--step-length``             [m] > 0 (not with the speed)
+``payload_kg``           ``--payload``                 the pack [kg] in [0, 100]
+``payload_com_m``        (Python)                      its centre of mass, 3 numbers [m] (grid only)
+``payload_known``        ``--payload-unknown``         true / false (grid only)
+``wearer_mass_kg``       ``--wearer-mass``             [kg] >= 0
+``mu``                   ``--friction``                the ground's friction coefficient > 0
+``pendulum_height_m``    ``--pendulum-height``         the wearer's hip as an inverted pendulum [m]
+                                                       >= 0 (0: at the gait's pace)
+``initiation_steps``     ``--initiation-steps``        gait initiation: the first N steps shorter,
+                                                       integer >= 0 (default 0)
+``first_step_fraction``  ``--first-step-fraction``     the first step / the step length, in (0, 1]
+``contact``              ``--contact``                 ``"unilateral"`` or ``"phase"`` (grid only)
+``log_rate``             ``--log-rate``                [Hz], 10 kHz / a whole number, <= 1000 here
+``model.urdf``,          ``--urdf``                    a file (relative: to the current folder, else
+``model.hydraulics``                                   to the spec's); ``exo-pin sweep --urdf`` sets
+                                                       ``model.urdf``
+=======================  ============================  =============================================
 
 A key left out takes :class:`~exo_pin.walk.WalkParameters`' default (the wearer's mass, the
 pack: 0). A run's id (:func:`walk_run_id`) hashes every field of its resolved
@@ -45,7 +48,7 @@ import math
 import re
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -84,6 +87,8 @@ WALK_KEYS: dict[str, str] = {
     "wearer_mass_kg": "number",
     "mu": "number",
     "pendulum_height_m": "number",
+    "initiation_steps": "int",
+    "first_step_fraction": "number",
     "contact": "string",
     "log_rate": "number",
     "model.urdf": "string",
@@ -160,8 +165,9 @@ def check_walk_value(path: Path, where: str, key: str, value: Any) -> Any:
     kind = WALK_KEYS[key]
     number = not isinstance(value, bool) and isinstance(value, (int, float))
     if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise SweepError(path, where, expected="an integer >= 1", value=value)
+        low = 0 if key == "initiation_steps" else 1
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise SweepError(path, where, expected=f"an integer >= {low}", value=value)
         return int(value)
     if kind == "bool":
         if not isinstance(value, bool):
@@ -189,6 +195,7 @@ def check_walk_value(path: Path, where: str, key: str, value: Any) -> Any:
         "payload_kg": (None, _MAX_PAYLOAD, "kilograms in [0, 100]"),
         "wearer_mass_kg": (None, math.inf, "kilograms >= 0"),
         "pendulum_height_m": (None, math.inf, "metres >= 0"),
+        "first_step_fraction": (0.0, 1.0, "a fraction in (0, 1]"),
         "log_rate": (
             0.0,
             _MAX_LOG_RATE,
@@ -228,6 +235,8 @@ _FIELD_KEYS = {
     "payload_known": "payload_known",
     "mu": "mu",
     "pendulum_height": "pendulum_height_m",
+    "initiation_steps": "initiation_steps",
+    "first_step_fraction": "first_step_fraction",
     "contact": "contact",
     "log_rate": "log_rate",
     "steps": "steps",
@@ -274,6 +283,9 @@ def walk_point(values: Mapping[str, Any], controller: str) -> WalkPoint:
     else:
         pace = {k: values[k] for k in ("cadence", "step_length") if k in values}
         pattern = WalkingPattern(**steps, **pace)
+    initiation = {k: values[k] for k in ("initiation_steps", "first_step_fraction") if k in values}
+    if initiation:
+        pattern = replace(pattern, **initiation)
     if pattern.cadence > _MAX_CADENCE:
         raise ParameterError(
             f"WalkingPattern.cadence: expected steps per minute in (0, {_MAX_CADENCE:g}], got {pattern.cadence:.4g}"
@@ -281,7 +293,17 @@ def walk_point(values: Mapping[str, Any], controller: str) -> WalkPoint:
     fields = {
         f: values[k]
         for f, k in _FIELD_KEYS.items()
-        if k in values and f not in ("steps", "cadence", "step_length", "speed", "walk_ratio")
+        if k in values
+        and f
+        not in (
+            "steps",
+            "cadence",
+            "step_length",
+            "speed",
+            "walk_ratio",
+            "initiation_steps",
+            "first_step_fraction",
+        )
     }
     if "payload_com" in fields:
         fields["payload_com"] = tuple(fields["payload_com"])
