@@ -113,6 +113,15 @@ def add_walk_arguments(parser: argparse.ArgumentParser) -> None:
         "F",
         "the first step's length over the step length with --initiation-steps, in (0, 1] (default 0.6)",
     )
+    cli_guard.number_option(
+        parser,
+        "--initiation-shift",
+        cli_guard.nonnegative_float,
+        None,
+        "M",
+        "gait initiation: the wearer's hip this far [m] ahead of midway between the feet until the first "
+        "toe off, fading out over the first step (default 0; at most the step length)",
+    )
     cli_guard.add_walk_load_options(parser)
     parser.add_argument(
         "--html", metavar="FILE", default=None, help="also export the walk as a self-contained HTML page"
@@ -187,6 +196,12 @@ def walk_parameters(args: argparse.Namespace) -> WalkParameters:
                 f"--first-step-fraction {args.first_step_fraction:g}: only used with --initiation-steps N >= 1"
             )
         pattern = replace(pattern, first_step_fraction=args.first_step_fraction)
+    if args.initiation_shift is not None:
+        if args.initiation_shift > pattern.step_length:
+            raise ParameterError(
+                f"--initiation-shift {args.initiation_shift:g}: at most the step length, {pattern.step_length:g} m"
+            )
+        pattern = replace(pattern, initiation_shift=args.initiation_shift)
     params = WalkParameters(
         pattern=pattern,
         contact=args.contact,

@@ -49,11 +49,29 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--first-step-fraction", type=float, default=0.6, help="first step / step length (with N >= 1)"
     )
+    ap.add_argument(
+        "--initiation-shift",
+        type=float,
+        default=0.0,
+        help="the hip ahead of its pace until the first toe off [m]",
+    )
     ap.add_argument("--margin", type=float, default=None, help="normal margin [N] (default the walk's)")
+    ap.add_argument(
+        "--series",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("T0", "T1"),
+        help="also print the need per sample from T0 to T1 [s], with the exoskeleton's centre of mass x",
+    )
     ap.add_argument("--every", type=int, default=20, help="one sample in this many control periods")
     args = ap.parse_args(argv)
 
-    init = {"initiation_steps": args.initiation_steps, "first_step_fraction": args.first_step_fraction}
+    init = {
+        "initiation_steps": args.initiation_steps,
+        "first_step_fraction": args.first_step_fraction,
+        "initiation_shift": args.initiation_shift,
+    }
     pattern = (
         WalkingPattern(steps=args.steps, **init)
         if args.walk_speed is None
@@ -88,13 +106,26 @@ def main(argv=None) -> int:
         ref.update(q, np.zeros(9), phase, v, a, wrench)
         need[k] = ref.target
         names.append(phase.name)
+    if args.series is not None:
+        import pinocchio as pin
+
+        data = model.model.createData()
+        for k in np.flatnonzero((times >= args.series[0]) & (times <= args.series[1])):
+            q = np.array(human.at(times[k]).q)
+            com = pin.centerOfMass(model.model, data, q)
+            feet = human.feet[min(round(times[k] / human.spacing), human.n_samples - 1)]
+            print(
+                f"  t {times[k]:.3f} s {names[k]:>4s} F_x {need[k]:7.1f} N  centre of mass x {com[0]:.3f} m, "
+                f"soles x (left, right) {feet[0, 0]:.3f} {feet[1, 0]:.3f} m"
+            )
     rms = float(np.sqrt(np.mean(need**2)))
     print(
         f"{p.pattern.steps} steps at {p.pattern.speed:.3g} m/s ({p.pattern.cadence:.4g} steps/min x "
         f"{p.pattern.step_length:.3g} m), pack {p.payload_mass:g} kg at {p.payload_com}, wearer "
         f"{p.wearer_mass:g} kg, pendulum height {p.pattern.pendulum_height:g} m (pelvis lowered "
         f"{1e3 * human.pelvis_drop:.1f} mm), margin {settings.normal_margin:g} N, initiation "
-        f"{p.pattern.initiation_steps} steps from {p.pattern.first_step_fraction:g} L"
+        f"{p.pattern.initiation_steps} steps from {p.pattern.first_step_fraction:g} L, shift "
+        f"{p.pattern.initiation_shift:g} m"
     )
     print(
         f"back F_x needed: RMS {rms:.1f} N, max |F_x| {np.abs(need).max():.1f} N at "

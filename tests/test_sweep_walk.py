@@ -134,6 +134,7 @@ def test_every_walk_key_reaches_the_walk(tmp_path):
         "pendulum_height_m": 0.9,
         "initiation_steps": 2,
         "first_step_fraction": 0.5,
+        "initiation_shift_m": 0.1,
         "contact": "phase",
         "log_rate": 500.0,
         "cadence": 70.0,
@@ -153,7 +154,11 @@ def test_every_walk_key_reaches_the_walk(tmp_path):
     )
     assert (p.pattern.cadence, p.pattern.step_length) == (70.0, 0.4)
     assert p.pendulum_height == p.pattern.pendulum_height == 0.9
-    assert (p.pattern.initiation_steps, p.pattern.first_step_fraction) == (2, 0.5)
+    assert (p.pattern.initiation_steps, p.pattern.first_step_fraction, p.pattern.initiation_shift) == (
+        2,
+        0.5,
+        0.1,
+    )
     assert point.urdf == str(urdf) and point.hydraulics is None
     fast = walk_point({"speed_m_per_s": 0.5, "walk_ratio": 0.005, "steps": 2}, "FARC+C2").parameters.pattern
     assert fast.speed == pytest.approx(0.5, rel=1e-12)

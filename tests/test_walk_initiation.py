@@ -95,6 +95,9 @@ def test_off_the_motion_is_unchanged_bit_for_bit(exo):
         ("first_step_fraction", 1.2),
         ("first_step_fraction", float("nan")),
         ("first_step_fraction", "half"),
+        ("initiation_shift", -0.01),
+        ("initiation_shift", 0.5),  # beyond the default step length, 0.35 m
+        ("initiation_shift", float("inf")),
     ],
 )
 def test_bad_values_are_refused_naming_the_field(field, value):
@@ -112,18 +115,43 @@ def test_bad_values_are_refused_naming_the_field(field, value):
         ["--initiation-steps", "2", "--first-step-fraction", "0"],
         ["--initiation-steps", "2", "--first-step-fraction", "1.5"],
         ["--first-step-fraction", "0.5"],  # without --initiation-steps
+        ["--initiation-shift", "-0.1"],
+        ["--initiation-shift", "0.5"],  # beyond the step length (0.35 m)
     ],
 )
 def test_the_cli_refuses_bad_values_with_one_line(tmp_path, capsys, argv):
     out = tmp_path / "out"
     assert main(["walk", *argv, "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and ("initiation" in err or "first-step" in err), err
+    assert len(err.splitlines()) == 1 and ("initiation-" in err or "first-step" in err), err
     assert not out.exists()
 
 
 def test_the_cli_sets_the_pattern():
-    args = build_parser().parse_args(["walk", "--initiation-steps", "2", "--first-step-fraction", "0.7"])
-    p = walk_parameters(args).pattern
-    assert (p.initiation_steps, p.first_step_fraction) == (2, 0.7)
-    assert walk_parameters(build_parser().parse_args(["walk"])).pattern.initiation_steps == 0
+    argv = ["walk", "--initiation-steps", "2", "--first-step-fraction", "0.7", "--initiation-shift", "0.1"]
+    p = walk_parameters(build_parser().parse_args(argv)).pattern
+    assert (p.initiation_steps, p.first_step_fraction, p.initiation_shift) == (2, 0.7, 0.1)
+    p = walk_parameters(build_parser().parse_args(["walk"])).pattern
+    assert (p.initiation_steps, p.initiation_shift) == (0, 0.0)
+
+
+def test_the_shift_puts_the_standing_hip_ahead_then_fades(exo):
+    """With initiation_shift the standing hip is that far ahead of midway between the feet
+    (the pace, by Pinocchio's kinematics of the motion), and midway again from the middle of
+    the second double support on."""
+    shift = 0.12
+    p = _pattern(initiation_steps=1, first_step_fraction=F, initiation_shift=shift)
+    walk = WalkingMotion.build(exo, p, dt=1e-4)
+    prints = np.array(sorted(walk.footprints[0] + walk.footprints[1]))
+    fid = exo.frame_id("pelvis")
+
+    def hip(i):
+        pin.framesForwardKinematics(exo.model, exo.data, walk.q[i])
+        return exo.data.oMf[fid].translation[0]
+
+    assert hip(0) == pytest.approx(0.5 * (prints[0] + prints[1]) + shift, abs=1e-9)
+    D = p.double_support
+    sigma_r = p.start_fraction + p.clock(walk.times) / p.stride_time
+    for j in (2, 3):
+        i = int(np.argmin(np.abs(sigma_r - 0.5 * (j + 1 + D))))
+        assert hip(i) == pytest.approx(0.5 * (prints[j - 1] + prints[j]), abs=1e-4), j

@@ -58,17 +58,24 @@ def pace_x(pattern: WalkingPattern, sigma_r):
     the stride from the middle of the double support before footprint i strikes to the middle
     of the one after footprint i + 1 strikes, as a quintic smoothstep: half of it at the middle
     of step i's own double support, so the hip is still midway between the feet there, and the
-    pace is C2 (no jump of the hip's acceleration)."""
+    pace is C2 (no jump of the hip's acceleration).
+
+    With :attr:`WalkingPattern.initiation_shift` the hip is that far further forward until the
+    first left toe off (``sigma_r = 1 + D``; from standing: the wearer stands with its weight
+    towards the leading foot), the shift fading out (quintic smoothstep) until the middle of
+    the next double support."""
     L, D = pattern.step_length, pattern.double_support
     x = 2.0 * L * (sigma_r - 1.0 - 0.5 * D) + 0.5 * L
-    N = pattern.initiation_steps
-    if N == 0:
+    N, shift = pattern.initiation_steps, pattern.initiation_shift
+    if N == 0 and shift == 0.0:
         return x
-    f = pattern.first_step_fraction
     s = np.asarray(sigma_r, dtype=float)
+    f = pattern.first_step_fraction
     for i in range(1, N + 1):
         d = L * (1.0 - f) * (1.0 - (i - 1) / N)
         x = x - d * smoothstep5(s - 0.5 * (i + D))
+    if shift > 0.0:  # ahead until the first left toe off (1 + D), gone at the next mid double support
+        x = x + shift * (1.0 - smoothstep5((s - 1.0 - D) / (0.5 - 0.5 * D)))
     return x
 
 

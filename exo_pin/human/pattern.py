@@ -82,6 +82,12 @@ class WalkingPattern:
             1993). 0 (default): every step ``step_length``.
         first_step_fraction: the first step's length over ``step_length`` [-], in (0, 1]
             (used with ``initiation_steps`` > 0).
+        initiation_shift: beyond the clinical gait: the hip this far [m] ahead of its pace
+            until the first left toe off (from standing: a stance with the weight towards the
+            leading foot, so that the exoskeleton's centre of mass, behind the hip, is over the
+            feet at the first heel off and toe off of a quasi-static start), fading out by the
+            middle of the next double support (:func:`~exo_pin.human.footprints.pace_x`); in
+            [0, step_length]. 0 (default): none.
     """
 
     steps: int = 6
@@ -101,6 +107,7 @@ class WalkingPattern:
     pendulum_height: float = 0.0
     initiation_steps: int = 0
     first_step_fraction: float = 0.6
+    initiation_shift: float = 0.0
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, (int, np.integer)) or self.steps < 1:
@@ -154,6 +161,13 @@ class WalkingPattern:
         if not 0.0 < x <= 1.0:
             raise ParameterError(f"WalkingPattern.first_step_fraction: expected a value in (0, 1], got {x!r}")
         object.__setattr__(self, "first_step_fraction", x)
+        x = finite_number("WalkingPattern.initiation_shift", self.initiation_shift)
+        if not 0.0 <= x <= self.step_length:
+            raise ParameterError(
+                f"WalkingPattern.initiation_shift: expected a distance in [0, step_length = {self.step_length:g}] [m], "
+                f"got {x!r}"
+            )
+        object.__setattr__(self, "initiation_shift", x)
 
     @classmethod
     def at_speed(cls, speed: float, walk_ratio: float = WALK_RATIO, **fields) -> WalkingPattern:

@@ -27,6 +27,8 @@ key                      ``exo-pin walk``              value
 ``initiation_steps``     ``--initiation-steps``        gait initiation: the first N steps shorter,
                                                        integer >= 0 (default 0)
 ``first_step_fraction``  ``--first-step-fraction``     the first step / the step length, in (0, 1]
+``initiation_shift_m``   ``--initiation-shift``        the hip ahead of its pace until the first toe
+                                                       off [m], in [0, step length]
 ``contact``              ``--contact``                 ``"unilateral"`` or ``"phase"`` (grid only)
 ``log_rate``             ``--log-rate``                [Hz], 10 kHz / a whole number, <= 1000 here
 ``model.urdf``,          ``--urdf``                    a file (relative: to the current folder, else
@@ -89,6 +91,7 @@ WALK_KEYS: dict[str, str] = {
     "pendulum_height_m": "number",
     "initiation_steps": "int",
     "first_step_fraction": "number",
+    "initiation_shift_m": "number",
     "contact": "string",
     "log_rate": "number",
     "model.urdf": "string",
@@ -196,6 +199,7 @@ def check_walk_value(path: Path, where: str, key: str, value: Any) -> Any:
         "wearer_mass_kg": (None, math.inf, "kilograms >= 0"),
         "pendulum_height_m": (None, math.inf, "metres >= 0"),
         "first_step_fraction": (0.0, 1.0, "a fraction in (0, 1]"),
+        "initiation_shift_m": (None, math.inf, "metres >= 0"),
         "log_rate": (
             0.0,
             _MAX_LOG_RATE,
@@ -237,6 +241,7 @@ _FIELD_KEYS = {
     "pendulum_height": "pendulum_height_m",
     "initiation_steps": "initiation_steps",
     "first_step_fraction": "first_step_fraction",
+    "initiation_shift": "initiation_shift_m",
     "contact": "contact",
     "log_rate": "log_rate",
     "steps": "steps",
@@ -283,7 +288,15 @@ def walk_point(values: Mapping[str, Any], controller: str) -> WalkPoint:
     else:
         pace = {k: values[k] for k in ("cadence", "step_length") if k in values}
         pattern = WalkingPattern(**steps, **pace)
-    initiation = {k: values[k] for k in ("initiation_steps", "first_step_fraction") if k in values}
+    initiation = {
+        f: values[k]
+        for f, k in (
+            ("initiation_steps", "initiation_steps"),
+            ("first_step_fraction", "first_step_fraction"),
+            ("initiation_shift", "initiation_shift_m"),
+        )
+        if k in values
+    }
     if initiation:
         pattern = replace(pattern, **initiation)
     if pattern.cadence > _MAX_CADENCE:
@@ -303,6 +316,7 @@ def walk_point(values: Mapping[str, Any], controller: str) -> WalkPoint:
             "walk_ratio",
             "initiation_steps",
             "first_step_fraction",
+            "initiation_shift",
         )
     }
     if "payload_com" in fields:
