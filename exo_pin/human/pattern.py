@@ -76,10 +76,11 @@ class WalkingPattern:
             wearer starts in; from the default start: the right swing's landing), step 2 the
             left foot's next, and so on; the hip keeps passing midway between the feet at the
             middle of each double support (:func:`~exo_pin.human.footprints.pace_x`). The
-            cadence is unchanged, so the first steps are also slower. Walkers starting from
-            standing reach their steady speed within one to three steps (Brenière and Do,
-            J. Biomech. 19(12), 1986; Jian, Winter, Ishac and Gilchrist, Gait & Posture 1(1),
-            1993). 0 (default): every step ``step_length``.
+            cadence is unchanged, so the first steps are also slower. A walker starting from
+            standing takes a first step shorter and slower than the steady ones (Brenière and
+            Do, "When and how does steady state gait movement induced from upright posture
+            begin?", J. Biomech. 19(12), 1986); the linear ramp is this model's choice, not
+            fitted to data. 0 (default): every step ``step_length``.
         first_step_fraction: the first step's length over ``step_length`` [-], in (0, 1]
             (used with ``initiation_steps`` > 0).
         initiation_shift: beyond the clinical gait: the hip this far [m] ahead of its pace
