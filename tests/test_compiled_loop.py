@@ -16,7 +16,7 @@ from phase_states import consistent_state
 
 from exo_pin import phases as P
 from exo_pin import sim
-from exo_pin._kernels.jit import refcounts
+from exo_pin._kernels.jit import refcount_setting
 from exo_pin.compiled_loop import CompiledLoop
 from exo_pin.control.presets import build_controller
 from exo_pin.control.supervisor import ScheduleSupervisor
@@ -119,7 +119,7 @@ def test_compiled_loop_frees_what_it_allocates(exo, hyd):
         for fname, d in vars(mod).items():
             if getattr(getattr(d, "py_func", None), "__module__", None) != mod.__name__:
                 continue
-            if d.targetoptions.get("inline", "never") != "never" or refcounts(d) is True:
+            if d.targetoptions.get("inline", "never") != "never" or refcount_setting(d) is True:
                 continue
             returning += [
                 f"{module}.{fname}"

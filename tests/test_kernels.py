@@ -203,7 +203,7 @@ def test_every_allocating_kernel_counts_references():
     """A kernel that allocates an array is marked ``refcounts=True`` (exo_pin._kernels.jit), so
     that it still allocates and frees on numba's runtime when a kernel compiled without
     reference counting calls it; the compiled loop's step and tick are compiled without."""
-    from exo_pin._kernels.jit import refcounts
+    from exo_pin._kernels.jit import refcount_setting
 
     compiled = _compiled_functions()
     unmarked = sorted(
@@ -211,14 +211,14 @@ def test_every_allocating_kernel_counts_references():
         for name, d in compiled.items()
         if d.targetoptions.get("inline", "never") == "never"
         and _allocates(d.py_func)
-        and refcounts(d) is not True
+        and refcount_setting(d) is not True
     )
     assert not unmarked, f"kernels that allocate but are not marked refcounts=True: {unmarked}"
     assert _allocates(linalg.kkt_solve.py_func) and not _allocates(
         linalg.kkt_solve_ws.py_func
     )  # the check sees
     uncounted = {"loop.run_steps", "loop.cascade_tick", "plant.planar_sim_step_in"}
-    got = {name for name, d in compiled.items() if refcounts(d) is False}
+    got = {name for name, d in compiled.items() if refcount_setting(d) is False}
     assert got == uncounted, (
         f"kernels compiled without reference counting: {sorted(got)}, expected {sorted(uncounted)}"
     )

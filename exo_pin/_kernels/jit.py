@@ -43,7 +43,7 @@ from typing import Any
 from numba import njit
 from numba.core.registry import CPUDispatcher
 
-__all__ = ["KernelDispatcher", "entry", "kernel", "refcounts"]
+__all__ = ["KernelDispatcher", "entry", "kernel", "refcount_setting"]
 
 _DEFAULTS = {"nogil": True}
 _NO_WRAPPERS = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
@@ -109,7 +109,7 @@ def entry(func: Callable | None = None, *, refcounts: bool | None = None, **opti
     return decorate if func is None else decorate(func)
 
 
-def refcounts(dispatcher: Any) -> bool | None:
+def refcount_setting(dispatcher: Any) -> bool | None:
     """A kernel's ``refcounts`` setting (True, False, or None: the caller's)."""
     value = dispatcher.targetoptions.get("_nrt")
     return None if value is None else bool(value)
