@@ -319,15 +319,11 @@ def stage_views(W, si, nv, nj):
 
 
 @entry(refcounts=True)
-def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, h_pose, h_vel, W, si, K, row):
+def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, Hh, W, si, K, row):
     """The plant's state derivative at xs into K[row] on the planar kernel (as
-    :func:`plant_stage`, without the RK4 update). Returns OK, NON_FINITE, NOT_PD or SINGULAR."""
-    nv = state_nv(xs.shape[0], si)
-    views = stage_views(W, si, nv, JT.shape[0])
-    Hh = np.empty((2, 9))
-    for i in range(9):
-        Hh[0, i] = h_pose[i]
-        Hh[1, i] = h_vel[i]
+    :func:`plant_stage`, without the RK4 update), the human's pose and velocity in Hh's rows 0
+    and 1 (9,). Returns OK, NON_FINITE, NOT_PD or SINGULAR."""
+    views = stage_views(W, si, state_nv(xs.shape[0], si), JT.shape[0])
     return _stages(xs, u, 0.0, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, xs, xs, views, si, row)[0]
 
 

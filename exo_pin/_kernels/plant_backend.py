@@ -454,9 +454,7 @@ class CompiledPlant:
             return False
         W, si, aux = self._cache["ev"][7:10]
         self._write_loads(t, 0.0)
-        status = _kp.planar_stage(
-            x, u, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, Hh[0], Hh[1], W, si, Kd, 0
-        )
+        status = _kp.planar_stage(x, u, tree.JT, tree.JI, tree.FT, tree.FP, tree.KS, fr, Hh, W, si, Kd, 0)
         if status != 0:
             return False
         if outputs is not None:

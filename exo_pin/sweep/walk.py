@@ -50,7 +50,7 @@ import math
 import re
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -270,6 +270,11 @@ def walk_error_key(message: str, values: Mapping[str, Any]) -> str | None:
     return key if key in values else None
 
 
+#: The WalkingPattern fields among :data:`_FIELD_KEYS` (the rest are WalkParameters').
+_INITIATION_FIELDS = ("initiation_steps", "first_step_fraction", "initiation_shift")
+_PATTERN_FIELDS = ("steps", "cadence", "step_length", "speed", "walk_ratio", *_INITIATION_FIELDS)
+
+
 def walk_point(values: Mapping[str, Any], controller: str) -> WalkPoint:
     """The walk of a point's ``values`` (fixed and swept keys) under ``controller``, within the
     resource limits (:func:`exo_pin.walk.check_walk_size`).
@@ -282,43 +287,18 @@ def walk_point(values: Mapping[str, Any], controller: str) -> WalkPoint:
     from ..walk import WalkParameters, check_walk_size
 
     steps = {"steps": values["steps"]} if "steps" in values else {}
+    steps.update({f: values[_FIELD_KEYS[f]] for f in _INITIATION_FIELDS if _FIELD_KEYS[f] in values})
     if "speed_m_per_s" in values:
         ratio = {"walk_ratio": values["walk_ratio"]} if "walk_ratio" in values else {}
         pattern = WalkingPattern.at_speed(values["speed_m_per_s"], **ratio, **steps)
     else:
         pace = {k: values[k] for k in ("cadence", "step_length") if k in values}
         pattern = WalkingPattern(**steps, **pace)
-    initiation = {
-        f: values[k]
-        for f, k in (
-            ("initiation_steps", "initiation_steps"),
-            ("first_step_fraction", "first_step_fraction"),
-            ("initiation_shift", "initiation_shift_m"),
-        )
-        if k in values
-    }
-    if initiation:
-        pattern = replace(pattern, **initiation)
     if pattern.cadence > _MAX_CADENCE:
         raise ParameterError(
             f"WalkingPattern.cadence: expected steps per minute in (0, {_MAX_CADENCE:g}], got {pattern.cadence:.4g}"
         )
-    fields = {
-        f: values[k]
-        for f, k in _FIELD_KEYS.items()
-        if k in values
-        and f
-        not in (
-            "steps",
-            "cadence",
-            "step_length",
-            "speed",
-            "walk_ratio",
-            "initiation_steps",
-            "first_step_fraction",
-            "initiation_shift",
-        )
-    }
+    fields = {f: values[k] for f, k in _FIELD_KEYS.items() if k in values and f not in _PATTERN_FIELDS}
     if "payload_com" in fields:
         fields["payload_com"] = tuple(fields["payload_com"])
     params = WalkParameters(pattern=pattern, controller=controller, **fields)
