@@ -62,6 +62,58 @@ def test_a_kernel_called_from_python_goes_to_its_twin_with_the_same_bits():
     assert len(twin.signatures) == 1
 
 
+@kernel
+def _checked_root(x):
+    if x < 0.0:
+        raise ValueError("negative argument")
+    return np.sqrt(x)
+
+
+@entry
+def _root_through_kernel(x):
+    return _checked_root(x) + 1.0
+
+
+def test_a_kernel_is_optimized_and_made_machine_code_in_its_caller_only():
+    """A kernel's own library skips numba's module passes and machine code (jit._KernelLibrary):
+    the engine defines none of its functions, only its environment globals; the caller links its
+    code, optimizes it (the kernel is inlined: no call to it is left) and runs it. Compiled here
+    without numba's disk cache: a library loaded from the cache is numba's own kind."""
+    from numba import njit
+    from numba.core.caching import NullCache
+
+    from exo_pin._kernels.jit import _ENV_PREFIX, _KernelLibrary
+
+    fresh_kernel = kernel(_scaled_sum.py_func)
+    fresh_kernel._cache = NullCache()
+    caller = njit(lambda x, out: fresh_kernel(x, out) + 1.0)
+    x = np.linspace(-1.0, 1.0, 5)
+    out = np.empty(5)
+    assert caller(x, out) == _scaled_sum.py_func(x, np.empty(5)) + 1.0
+    assert np.array_equal(out, 2.0 * x)
+    (kernel_result,) = fresh_kernel.overloads.values()
+    library = kernel_result.library
+    assert type(library) is _KernelLibrary
+    name = kernel_result.fndesc.mangled_name
+    assert library.get_pointer_to_function(name) == 0, "the kernel's own machine code was generated"
+    assert not library._get_module_for_linking().get_function(name).is_declaration, (
+        "the module callers link has no body for the kernel"
+    )
+    stub = library._environment_module
+    assert [f.name for f in stub.functions if not f.is_declaration] == []
+    envs = {g.name for g in library._final_module.global_variables if g.name.startswith(_ENV_PREFIX)}
+    assert envs and {g.name for g in stub.global_variables} == envs
+    (caller_sig,) = caller.signatures
+    calls = [line for line in caller.inspect_llvm(caller_sig).splitlines() if "call " in line and name in line]
+    assert calls == [], f"the caller's module was not optimized: it still calls the kernel: {calls}"
+
+
+def test_an_error_raised_in_a_kernel_reaches_python_through_its_caller():
+    assert _root_through_kernel(4.0) == 3.0
+    with pytest.raises(ValueError, match="negative argument"):
+        _root_through_kernel(-1.0)
+
+
 def test_after_a_run_the_cache_holds_the_helpers_share_and_no_helper_starts():
     for name in ("set2_lsp", "set2_dsp"):
         assert _run(name, 0.002).log.n > 0

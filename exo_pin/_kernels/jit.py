@@ -32,21 +32,85 @@ tests/test_kernels.py and tests/test_compiled_loop.py check the marks and that t
 frees every array it allocates. ``None`` (the default) takes the caller's setting, or
 numba's (counted) from Python. The arithmetic is the same either way: results are bit for
 bit the same.
+
+Optimized once, in the caller. numba links the LLVM code of every kernel a function calls into
+that function's own module and optimizes the whole module again (that is how it inlines across
+functions), so a kernel's code is optimized once in its own module and once more in every
+caller up the tree: C2's tick three times on the way to the compiled loop, in C2's tick, in the
+cascade's tick and in the loop. A :func:`kernel`'s own machine code never runs (Python calls
+its twin; kernels link its code), so its module skips numba's module-level passes
+(:class:`_KernelLibrary`): its functions get numba's function-level passes as every function
+does, and the module passes run where the code runs, in the entry (:func:`entry`) at the top
+of the tree, over the whole tree at once. This cut a cold first run's compile by about a
+quarter (benchmarks/README.md). The optimizer only reorders what IEEE arithmetic allows
+(numba sets no fast-math flags): results are bit for bit those of the fully optimized tree,
+which tests/test_compiled_loop.py checks against the reference path.
 """
 
 from __future__ import annotations
 
 import types as _pytypes
+import weakref
 from collections.abc import Callable
 from typing import Any
 
+from llvmlite import binding as llvm
 from numba import njit
+from numba.core.codegen import JITCodeLibrary, RuntimeLinker
+from numba.core.compiler import Compiler
 from numba.core.registry import CPUDispatcher
 
 __all__ = ["KernelDispatcher", "entry", "kernel", "refcount_setting"]
 
 _DEFAULTS = {"nogil": True}
 _NO_WRAPPERS = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+_ENV_PREFIX = "_ZN08NumbaEnv"  # numba's environment globals (numba.core.base.get_env_name)
+
+
+class _KernelLibrary(JITCodeLibrary):
+    """numba's code library of a :func:`kernel`: its module is linked into its callers' modules,
+    which optimize it and make its machine code (see the module docstring), so it skips both.
+
+    What numba needs of a library's own machine code is its environment globals: numba writes
+    the address of each function's environment into a global ``_ZN08NumbaEnv...`` of the
+    library's machine code when it compiles or loads it. A kernel's library hands numba's code
+    generator (and its cache, as object code) a module of those globals alone; its functions
+    stay in the module that callers link (and that the cache keeps as bitcode, as numba always
+    does). A module numba must resolve symbols in at run time (recursion) is made whole."""
+
+    def _optimize_final_module(self) -> None:
+        return None
+
+    def _finalize_final_module(self) -> None:
+        full = self._final_module
+        names = [gv.name for gv in full.global_variables]
+        if any(name.startswith(RuntimeLinker.PREFIX) for name in names):
+            super()._finalize_final_module()
+            return
+        self._finalize_dynamic_globals()
+        self._verify_declare_only_symbols()
+        envs = "\n".join(str(gv) for gv in full.global_variables if gv.name.startswith(_ENV_PREFIX))
+        stub = llvm.parse_assembly(f"{self._codegen._create_empty_module(self.name)}\n{envs}\n")
+        stub.name = full.name + ".environments"
+        stub._CPUCodeLibrary__library = weakref.proxy(self)  # numba's object-cache hooks find it
+        self._environment_module = stub  # the engine holds a pointer: keep it alive
+        cleanup = self._codegen._add_module(stub)
+        if cleanup:
+            weakref.finalize(self, cleanup)
+        self._codegen._engine.finalize_object()
+        self._finalized = True
+
+
+class _KernelCompiler(Compiler):
+    """numba's compiler with the compiled function's code library a :class:`_KernelLibrary`."""
+
+    def compile_extra(self, func: Callable) -> Any:
+        if self.state.library is None:
+            library = self.state.targetctx.codegen().create_library(func.__qualname__)
+            library.enable_object_caching()  # as numba's lowering does: the cache serializes it
+            library.__class__ = _KernelLibrary
+            self.state.library = library
+        return super().compile_extra(func)
 
 
 class KernelDispatcher(CPUDispatcher):
@@ -95,7 +159,9 @@ def kernel(func: Callable | None = None, *, refcounts: bool | None = None, **opt
             **_refcount_option(refcounts),
             **_NO_WRAPPERS,
         }
-        dispatcher = KernelDispatcher(py_func=f, locals={}, targetoptions=targetoptions)
+        dispatcher = KernelDispatcher(
+            py_func=f, locals={}, targetoptions=targetoptions, pipeline_class=_KernelCompiler
+        )
         dispatcher.enable_caching()
         return dispatcher
 

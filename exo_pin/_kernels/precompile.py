@@ -3,12 +3,12 @@
 numba compiles in one process, under one lock. A cold ``exo-pin run`` of a built-in cascade
 spends nearly all its time compiling the compiled loop's call tree (benchmarks/README.md, item
 4). :func:`start` launches a helper process (``python -m exo_pin._kernels.precompile``) that
-compiles one share of the tree, :data:`HELPER_SHARE`: the plant's simulator step, FARC's update
-and differentiator, C2's allocation. It writes them into numba's on-disk cache while this
-process goes on with the run's set-up, which compiles the reduced model. :func:`finish`,
-called just before the loop's kernel compiles, compiles this process's share,
-:data:`MAIN_SHARE` (the cascade's tick, whose C2 part calls that reduced model, and the log
-row), then waits for the helper. numba then compiles the loop's kernel and loads the helper's
+compiles one share of the tree, :data:`HELPER_SHARE`: the plant's simulator step and C2's
+allocation. It writes them into numba's on-disk cache while this process goes on with the
+run's set-up, which compiles the reduced model. :func:`finish`, called just before the loop's
+kernel compiles, compiles this process's share, :data:`MAIN_SHARE` (FARC's update and
+differentiator, the cascade's tick, whose C2 part calls that reduced model, and the log row),
+then waits for the helper. numba then compiles the loop's kernel and loads the helper's
 share from the cache.
 
 Nothing depends on the helper. If it fails, is slow (it gets :data:`HELPER_TIMEOUT_S`) or is
@@ -48,14 +48,19 @@ HELPER_SHARE = (
     "arc:arc_after_allocation",
     "arc:_double_support_rows",
     "arc:arc_before_allocation",
-    "intent:farc_intent",
-    "filters:filter_step",
-    "filters:filtered_difference",
     "plant:stage_views",
     "plant:planar_sim_step_in",
 )
-# This process's share, compiled by finish() before it waits for the helper.
-MAIN_SHARE = ("loop:cascade_tick", "loop:_log_row")
+# This process's share, compiled by finish() before it waits for the helper: the cascade's
+# tick with FARC's update and differentiator (the shares balance: each about 16 s of a 25 s
+# cold run, benchmarks/README.md), and the log row.
+MAIN_SHARE = (
+    "intent:farc_intent",
+    "filters:filter_step",
+    "filters:filtered_difference",
+    "loop:cascade_tick",
+    "loop:_log_row",
+)
 HELPER_TIMEOUT_S = 300.0
 _ENV_SWITCH = "EXO_PIN_PRECOMPILE"
 
