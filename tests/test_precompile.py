@@ -104,7 +104,9 @@ def test_a_kernel_is_optimized_and_made_machine_code_in_its_caller_only():
     envs = {g.name for g in library._final_module.global_variables if g.name.startswith(_ENV_PREFIX)}
     assert envs and {g.name for g in stub.global_variables} == envs
     (caller_sig,) = caller.signatures
-    calls = [line for line in caller.inspect_llvm(caller_sig).splitlines() if "call " in line and name in line]
+    calls = [
+        line for line in caller.inspect_llvm(caller_sig).splitlines() if "call " in line and name in line
+    ]
     assert calls == [], f"the caller's module was not optimized: it still calls the kernel: {calls}"
 
 
