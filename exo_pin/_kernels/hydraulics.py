@@ -5,10 +5,13 @@ The plant's stage (:mod:`exo_pin._kernels.plant`), C2's tick (:mod:`exo_pin._ker
 cylinder formula. The per-joint functions take the packed parameters ``hp``
 (:attr:`exo_pin.hydraulics.HydraulicParameters.packed`, read here by the layout's names
 ``ROW_*``, ``COL_*`` of :mod:`exo_pin.hydraulics.parameters` only), the joint index ``j`` and
-scalars, and return scalars (no allocation). They are ``inline="always"``: numba inlines them
-into each calling kernel (a call between compiled functions is not inlined otherwise and
-costs ~10 ns, which the plant's step would pay about a hundred times); the operations stay
-the same, so inlining changes no result.
+scalars, and return scalars (no allocation). They are kernels of their own, and LLVM inlines
+them into every caller: the module passes run over the whole call tree at the entry on top
+(:mod:`exo_pin._kernels.jit`), where no call to one of them is left in the compiled loop's
+code. (They were numba-level ``inline="always"`` before, which copies and retypes the
+function's IR at each call site: the plant's step took 10.6-12.7 s of CPU to compile, against
+10.3-11.2 s now, four interleaved runs each, for the same results and a closed-loop step the
+same within the noise.) The operations stay the same, so inlining changes no result.
 
 Their reference is the numpy of :mod:`exo_pin.hydraulics.cylinder`; operations are written in
 its order, so that the results agree bit for bit, and ``tests/test_hydraulics.py`` holds each
@@ -20,8 +23,6 @@ reference multiplies ``S^T diag(b_v h^2)`` by S; they agree to round-off (1e-12)
 from __future__ import annotations
 
 import math
-
-from numba import njit
 
 from ..hydraulics.parameters import (
     COL_BETA,
@@ -54,7 +55,7 @@ from .jit import entry, kernel
 
 
 # ----------------------------------------------------------------------------- geometry
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def length_and_arm(hp, j, q):
     """(x_L [m], dx_L/dq [m/rad]) of joint j at angle q [rad]:
     ``x_L = sqrt(a^2 + b^2 - 2 a b cos phi)``, ``h = s a b sin(phi) / x_L``, ``phi = phi0 + s q``."""
@@ -63,7 +64,7 @@ def length_and_arm(hp, j, q):
     return x_L, hp[ROW_SAB, j] * math.sin(phi) / x_L
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def chamber_volumes(hp, j, x_L):
     """(V1, V2) [m^3] of joint j at cylinder length x_L [m]: ``V1 = V01 + A1 y``,
     ``V2 = V02 + A2 (stroke - y)``, ``y = x_L - x_L,min``."""
@@ -81,13 +82,13 @@ def moment_arms(hp, q, out):
 
 
 # ----------------------------------------------------------------------------- forces
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def load_force(hp, j, P1, P2):
     """``P_L = A1 P1 - A2 P2`` [N] of joint j at chamber pressures P1, P2 [Pa] (Eq. 34)."""
     return hp[ROW_CAP_AREA, j] * P1 - hp[ROW_ROD_AREA, j] * P2
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def joint_damping(hp, j, h):
     """``B = b_v h^2`` [N m s/rad] of joint j at moment arm h [m/rad] (Eq. 30)."""
     return hp[ROW_VISC, j] * h * h
@@ -109,7 +110,7 @@ def reduced_friction(hp, h, S, Fr):
 
 
 # ----------------------------------------------------------------------------- valve
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def saturate(x, limit):
     """``sat(x)`` into [-limit, limit] (limit > 0); NaN stays NaN, as with np.minimum/np.maximum."""
     if x > limit:
@@ -119,7 +120,7 @@ def saturate(x, limit):
     return x
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def pressure_drops(opening, P1, P2, Ps, Pr):
     """Eq. 27's (dP1, dP2) [Pa]: ``(Ps - P1, P2 - Pr)`` when ``opening`` (x_v >= 0), else
     ``(P1 - Pr, Ps - P2)``."""
@@ -128,13 +129,13 @@ def pressure_drops(opening, P1, P2, Ps, Pr):
     return P1 - Pr, Ps - P2
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def signed_sqrt(x):
     """``sign(x) sqrt(|x|)``."""
     return math.copysign(math.sqrt(abs(x)), x)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def valve_flows(hp, j, x_v, P1, P2):
     """(Q1, Q2) [m^3/s] of joint j's valve at opening x_v [V] (clipped to the voltage limit) and
     pressures P1, P2 [Pa]: Eq. 27 with a signed square root, ``Q = k_q x_v sign(dP) sqrt|dP|``,
@@ -151,7 +152,7 @@ def valve_flows(hp, j, x_v, P1, P2):
     )
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def lumped_flow_gain(hp, j, V1, V2, dP1, dP2):
     """Eq. 35's K_q [m^2/(s V)] of joint j: ``k_q (A1/V1 sqrt|dP1| + A2/V2 sqrt|dP2|)``."""
     return hp[ROW_KQ, j] * (
@@ -159,7 +160,7 @@ def lumped_flow_gain(hp, j, V1, V2, dP1, dP2):
     )
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def lumped_displacement(hp, j, V1, V2, h):
     """Eq. 35's q_v [m^3/rad] of joint j: ``(A1^2/V1 + A2^2/V2) h``."""
     A1 = hp[ROW_CAP_AREA, j]
@@ -167,7 +168,7 @@ def lumped_displacement(hp, j, V1, V2, h):
     return (A1 * A1 / V1 + A2 * A2 / V2) * h
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def lumped_null_leakage(hp, j, V1, V2, P1, P2):
     """The valve's null-leakage part of P_L' [N/s] of joint j (``LumpedTerms.null_leakage``):
     ``beta K_c (A1/V1 ((P_s - P1) - (P1 - P_r)) - A2/V2 ((P_s - P2) - (P2 - P_r)))``."""
@@ -181,7 +182,7 @@ def lumped_null_leakage(hp, j, V1, V2, P1, P2):
 
 
 # ----------------------------------------------------------------------------- rates
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def net_inflows(hp, j, Q1, Q2, xdot_L, P1, P2):
     """(cap, rod) net inflows [m^3/s] of joint j's chambers, Eq. 27's brackets:
     ``Q1 - A1 x_L' - C_t (P1 - P2)`` and ``A2 x_L' - Q2 + C_t (P1 - P2)``."""
@@ -189,7 +190,7 @@ def net_inflows(hp, j, Q1, Q2, xdot_L, P1, P2):
     return Q1 - hp[ROW_CAP_AREA, j] * xdot_L - Q_leak, hp[ROW_ROD_AREA, j] * xdot_L - Q2 + Q_leak
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def pressure_rates(hp, j, V1, V2, Q1, Q2, xdot_L, P1, P2):
     """(P1', P2') [Pa/s] of joint j (Eq. 27): ``(V1/beta) P1' = Q1 - A1 x_L' - C_t (P1 - P2)``,
     ``(V2/beta) P2' = A2 x_L' - Q2 + C_t (P1 - P2)``; xdot_L the piston speed [m/s]."""
@@ -198,7 +199,7 @@ def pressure_rates(hp, j, V1, V2, Q1, Q2, xdot_L, P1, P2):
     return beta / V1 * Qn1, beta / V2 * Qn2
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def chamber_rate(beta, V, Q_net, void):
     """(P' [Pa/s], void' [m^3/s]) of one chamber of volume V [m^3] with net inflow Q_net
     [m^3/s]: ``(0, -Q_net)`` with an open void (void > 0, the pressure held at P_v), else
@@ -208,7 +209,7 @@ def chamber_rate(beta, V, Q_net, void):
     return beta / V * Q_net, 0.0
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def split_chamber(V, P, void, Pv, beta):
     """One chamber's consistent (P [Pa], void [m^3]) holding the same oil content
     ``V exp((P - P_v)/beta) - void`` (:func:`exo_pin.hydraulics.cavitation_split`)."""
@@ -267,7 +268,7 @@ def cavitation_step(hp, q, P1, P2, void1, void2):
         P2[j], void2[j] = split_chamber(V2, P2[j], void2[j], Pv, beta)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def cavitation_on(hp):
     """Whether the chambers cavitate (the packed switch, ``HydraulicParameters.cavitation``)."""
     return hp[ROW_CAVITATION, COL_CAVITATION_ON] != 0.0
