@@ -50,7 +50,6 @@ which tests/test_compiled_loop.py checks against the reference path.
 from __future__ import annotations
 
 import types as _pytypes
-import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -83,22 +82,21 @@ class _KernelLibrary(JITCodeLibrary):
 
     def _finalize_final_module(self) -> None:
         full = self._final_module
-        names = [gv.name for gv in full.global_variables]
-        if any(name.startswith(RuntimeLinker.PREFIX) for name in names):
+        if any(gv.name.startswith(RuntimeLinker.PREFIX) for gv in full.global_variables):
             super()._finalize_final_module()
             return
-        self._finalize_dynamic_globals()
+        self._finalize_dynamic_globals()  # numba's checks, on the whole module
         self._verify_declare_only_symbols()
         envs = "\n".join(str(gv) for gv in full.global_variables if gv.name.startswith(_ENV_PREFIX))
-        stub = llvm.parse_assembly(f"{self._codegen._create_empty_module(self.name)}\n{envs}\n")
+        head = f'target triple = "{full.triple}"\ntarget datalayout = "{full.data_layout}"'
+        stub = llvm.parse_assembly(f"{head}\n{envs}\n")
         stub.name = full.name + ".environments"
-        stub._CPUCodeLibrary__library = weakref.proxy(self)  # numba's object-cache hooks find it
-        self._environment_module = stub  # the engine holds a pointer: keep it alive
-        cleanup = self._codegen._add_module(stub)
-        if cleanup:
-            weakref.finalize(self, cleanup)
-        self._codegen._engine.finalize_object()
-        self._finalized = True
+        self._environment_module = stub
+        self._final_module = stub  # numba's finalisation hands this module to its engine
+        try:
+            super()._finalize_final_module()
+        finally:
+            self._final_module = full  # what callers link and the cache keeps as bitcode
 
 
 class _KernelCompiler(Compiler):
