@@ -217,7 +217,7 @@ def test_every_allocating_kernel_counts_references():
     assert _allocates(linalg.kkt_solve.py_func) and not _allocates(
         linalg.kkt_solve_ws.py_func
     )  # the check sees
-    uncounted = {"loop.run_steps", "loop.cascade_tick", "plant.planar_sim_step_in"}
+    uncounted = {"loop.run_steps", "loop.cascade_tick", "plant.planar_sim_step_in", "plant._stages"}
     got = {name for name, d in compiled.items() if refcount_setting(d) is False}
     assert got == uncounted, (
         f"kernels compiled without reference counting: {sorted(got)}, expected {sorted(uncounted)}"

@@ -327,7 +327,7 @@ def planar_stage(xs, u, JT, JI, FT, FP, KS, fr, Hh, W, si, K, row):
     return _stages(xs, u, 0.0, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, xs, xs, views, si, row)[0]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(refcounts=False)
 def _stages(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views, extras, row):
     """The plant's stages with W's views made (:func:`stage_views`): with ``row`` < 0 the four
     stages of an RK4 step from x (:func:`planar_rk4_in`; the human at t, t + dt/2, t + dt in
@@ -335,7 +335,13 @@ def _stages(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views
     1). The views' tuples are taken apart once per call, not per stage. extras: None for the
     packaged plant's features (cavitation; no valve dynamics, sliding contacts, wearer's
     loads: numba compiles only them), else si (each looked up at run time). Returns (status,
-    stage) as :func:`planar_rk4`."""
+    stage) as :func:`planar_rk4`.
+
+    A kernel of its own, not numba-inlined (which copied and retyped its IR into each caller:
+    about 1.4 s of the plant step's 11 s compile); LLVM sees it whole in the compiled loop's
+    module. It allocates nothing and returns numbers, so it is marked ``refcounts=False``:
+    every caller, the counting entries and the loop's uncounted step alike, gets that one
+    compilation (unmarked, it would take its first caller's setting)."""
     nv = state_nv(x.shape[0], si)
     consts, ws = views
     hp, B, gains, aux, friction, wearer = consts
