@@ -37,14 +37,15 @@ Optimized once, in the caller. numba links the LLVM code of every kernel a funct
 that function's own module and optimizes the whole module again (that is how it inlines across
 functions), so a kernel's code is optimized once in its own module and once more in every
 caller up the tree: C2's tick three times on the way to the compiled loop, in C2's tick, in the
-cascade's tick and in the loop. A :func:`kernel`'s own machine code never runs (Python calls
-its twin; kernels link its code), so its module skips numba's module-level passes
-(:class:`_KernelLibrary`): its functions get numba's function-level passes as every function
-does, and the module passes run where the code runs, in the entry (:func:`entry`) at the top
-of the tree, over the whole tree at once. This cut a cold first run's compile by about a
-quarter (benchmarks/README.md). The optimizer only reorders what IEEE arithmetic allows
-(numba sets no fast-math flags): results are bit for bit those of the fully optimized tree,
-which tests/test_compiled_loop.py checks against the reference path.
+cascade's tick and in the loop, and made machine code as often. A :func:`kernel`'s own
+machine code never runs (Python calls its twin; kernels link its code), so its module skips
+numba's module-level passes and its machine code (:class:`_KernelLibrary`): its functions get
+numba's function-level passes as every function does, and the module passes and the code
+generator run where the code runs, in the entry (:func:`entry`) at the top of the tree, over
+the whole tree at once. This cut a cold first run's compile by about a quarter
+(benchmarks/README.md). The optimizer only reorders what IEEE arithmetic allows (numba sets no
+fast-math flags): ``exo-pin reproduce`` gave every number bit for bit as before, and
+tests/test_compiled_loop.py holds the loop to the reference path.
 """
 
 from __future__ import annotations

@@ -52,8 +52,8 @@ HELPER_SHARE = (
     "plant:planar_sim_step_in",
 )
 # This process's share, compiled by finish() before it waits for the helper: the cascade's
-# tick with FARC's update and differentiator (the shares balance: each about 16 s of a 25 s
-# cold run, benchmarks/README.md), and the log row.
+# tick with FARC's update and differentiator (here, so that the helper is done before this
+# process needs it: the cold run's timeline in benchmarks/README.md), and the log row.
 MAIN_SHARE = (
     "intent:farc_intent",
     "filters:filter_step",
