@@ -350,6 +350,10 @@ def _stages(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views
     m = si[I_M]
     tau, F, ep, lam = output_views(aux, m)
     w_aux = _aux_offset(nv)
+    sliding = False  # which rows slide is fixed for the call: once, not per stage
+    if extras is not None:
+        for r in range(m):
+            sliding = sliding or friction[r] != 0.0
     for stage in range(4 if row < 0 else 1):
         # hs: which of the step's stage times (0, 1, 2: t, t + dt/2, t + dt), for the
         # wearer's loads and the human's rows
@@ -398,10 +402,6 @@ def _stages(x, u, dt, Hh, JT, JI, FT, FP, KS, fr, W, si, K, xs, out, aux0, views
             for i in range(nv):
                 Jc[r, i] = Jf[c, pr, i]
             gamma[r] = af[c, pr]
-        sliding = False
-        if extras is not None:
-            for r in range(m):
-                sliding = sliding or friction[r] != 0.0
         # sliding: F_x = c F_n on their normal rows, J_f = J_c + c J_x there
         if extras is not None and sliding:
             for r in range(m):
