@@ -111,7 +111,7 @@ def relative_columns(J_b, J_s, p_b, p_s, first):
     return J
 
 
-@entry
+@entry(refcounts=True)  # returns arrays: see exo_pin._kernels.jit
 def leg_jacobians(J_b, J_l, J_r, p_b, p_l, p_r):
     """(J_ubL, J_ubR): the back relative to the left sole over q1..q3 (v 3..5) and relative
     to the right sole over q4..q6 (v 6..8)."""
