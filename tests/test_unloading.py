@@ -91,6 +91,56 @@ def test_unloading_allocation_ramps_the_heel_share_below_zero(exo, params):
     assert share == pytest.approx(-f_end, abs=1e-6 * abs(s0))
 
 
+def _toe_force(exo, params, phase, q, v, h, P, F):
+    """(normal, tangential) force [N] on the left toe from the phase's KKT forward dynamics."""
+    tau = h * P + hy.friction_torques(params, q[3:], v[3:])
+    fd = constrained.forward_dynamics(exo, phase, q, v, tau, F)
+    toe = next(c for c in constrained.contact_feasibility(exo, phase, q, fd).contacts if c.frame == "l_toe")
+    return toe.normal_force, toe.tangential_force
+
+
+def test_unloading_toe_sheds_its_tangential_force_with_its_normal_force(exo, params):
+    """LEFT_TOE_OFF with unload_tangential: after the first sample (the plain contact-aware
+    allocation) the toe's tangential force (forward dynamics) stays within the ramp from its
+    first value to unload_tangential, its normal force under its own ramp to -unload_force, and
+    B_r h P = tau_d throughout; without the bound the same ramp leaves the tangential force."""
+    rng = np.random.default_rng(5)
+    q, v, _ = consistent_state(exo, phases.LTO, rng)
+    v = 0.2 * v
+    red = constrained.reduced_model(exo, phases.LTO, q, v)
+    h = hy.moment_arm(params, q[3:])
+    F = np.array([8.0, -5.0, 0.3, 0.0, 0.0, 0.0, 2.0, 1.0, 0.1])
+    tau_d = red.G + 0.5
+    n, f_end, t_end = 10, 10.0, 1.0
+    runs = {}
+    for bound in (t_end, np.inf):
+        settings = al.ContactAllocation(
+            normal_margin=5.0, unload_samples=n, unload_force=f_end, unload_tangential=bound
+        )
+        alloc = al.ContactAwareAllocator(exo, phases.LEFT_TOE_OFF, params, settings)
+        P0 = alloc(red, h, tau_d, q, v=v, F_hm=F)
+        n0, t0 = _toe_force(exo, params, phases.LEFT_TOE_OFF, q, v, h, P0, F)
+        forces = []
+        for k in range(1, n + 3):
+            P = alloc(red, h, tau_d, q, v=v, F_hm=F)
+            assert np.abs((red.B * h) @ P - tau_d).max() < 1e-8 * np.abs(tau_d).max()
+            forces.append((k, *_toe_force(exo, params, phases.LEFT_TOE_OFF, q, v, h, P, F)))
+        runs[bound] = (n0, t0, forces)
+    n0, t0, forces = runs[t_end]
+    assert n0 > 20.0 and abs(t0) > 5.0 * t_end, f"test data: the toe must carry load to unload ({n0}, {t0} N)"
+    for k, normal, tangential in forces:
+        u = min(k / n, 1.0)
+        assert normal <= (1 - u) * n0 - u * f_end + 1e-6 * n0, (k, normal)
+        assert abs(tangential) <= (1 - u) * abs(t0) + u * t_end + 1e-6 * n0, (k, tangential, t0)
+    assert abs(forces[-1][2]) <= t_end + 1e-6 * n0
+    free = runs[np.inf][2][-1][2]
+    assert abs(free) > 2.0 * t_end, f"without the bound the toe keeps {free:.3g} N tangential (test data)"
+    with pytest.raises(ParameterError, match=r"ContactAllocation\.unload_tangential"):
+        al.ContactAllocation(unload_tangential=-1.0)
+    with pytest.raises(ParameterError, match=r"ContactAllocation\.unload_tangential"):
+        al.ContactAllocation(unload_tangential=float("nan"))
+
+
 def test_allocation_smoothing_moves_one_nth_of_the_way(exo, params):
     """With smoothing_samples n the allocation from a previous P_Ld on the exact set
     B_r h P = tau_d (the QP's solution plus a null-space step) goes 1/n of the way back to the

@@ -258,6 +258,19 @@ def test_walk_parameters_reject_a_bad_margin():
         WalkParameters(normal_force_margin=-5.0)
 
 
+def test_walk_parameters_unload_tangential_defaults_and_rejects():
+    """The unilateral walk sheds the toe's tangential force at toe off (UNLOAD_TANGENTIAL), the
+    phase walk has no unloading phases (inf); a negative or NaN bound is a one-line error."""
+    from exo_pin.walk.parameters import UNLOAD_TANGENTIAL
+
+    assert WalkParameters().unload_tangential == UNLOAD_TANGENTIAL == 1.0
+    assert WalkParameters(contact="phase").unload_tangential == float("inf")
+    assert WalkParameters(unload_tangential=float("inf")).unload_tangential == float("inf")
+    for bad in (-1.0, float("nan"), "1"):
+        with pytest.raises(ParameterError, match=r"WalkParameters.unload_tangential: expected a force >= 0"):
+            WalkParameters(unload_tangential=bad)
+
+
 # ----------------------------------------------------------------------------- CLI
 @pytest.mark.slow
 def test_cli_walk_writes_metrics_figure_and_page(tmp_path, capsys):

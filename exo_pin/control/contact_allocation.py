@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _validate, constrained
-from ..exceptions import AllocationError
+from ..exceptions import AllocationError, ParameterError
 from ..hydraulics import HydraulicParameters, friction_torques
 from .allocation import QPAllocator, allocate_square, double_support_ratio_rows
 
@@ -56,6 +56,11 @@ class ContactAllocation:
             first sample to ``-unload_force`` over this many samples [-] (its lower row is
             dropped), so the load moves off the point smoothly and the plant lifts it.
         unload_force: the end of that ramp [N] (below 0: the actual force, which lags, crosses 0).
+        unload_tangential: with a finite value, an unloading point contact's predicted
+            tangential force is bounded too, in magnitude, by a ramp from its value at the
+            phase's first sample to this [N] over the same samples: the point's whole force goes,
+            so it neither slides as its normal force falls nor leaves the model's dynamics a
+            load the swing's will not have. inf (default): no bound (the normal force only).
         smoothing_samples: with n > 0, in a phase with more cylinders than freedoms the
             allocation moves from the previous sample's P_Ld (also across a phase switch)
             towards the QP's solution by 1/n of the difference per sample: the load moves to a new contact
@@ -70,6 +75,7 @@ class ContactAllocation:
     relax_weight: float = 1e-6
     unload_samples: int = 300
     unload_force: float = 40.0
+    unload_tangential: float = math.inf
     smoothing_samples: int = 0
 
     def __post_init__(self):
@@ -80,6 +86,14 @@ class ContactAllocation:
         _validate.integer_at_least(name + "unload_samples", self.unload_samples, 1)
         _validate.integer_at_least(name + "smoothing_samples", self.smoothing_samples, 0)
         _validate.number_at_least(name + "unload_force", self.unload_force, unit="[N]")
+        if not (
+            isinstance(self.unload_tangential, int | float)
+            and not isinstance(self.unload_tangential, bool)
+            and self.unload_tangential >= 0.0
+        ):
+            raise ParameterError(
+                f"{name}unload_tangential: expected a force >= 0 [N] or inf, got {self.unload_tangential!r}"
+            )
         _validate.number_at_least(name + "relax_weight", self.relax_weight, strict=True)
 
 
@@ -208,12 +222,28 @@ class ContactAwareAllocator:
         s = self.settings
         if key not in self._unload_start:
             if P_prev is None:
-                self._unload_pending[key] = (row, value0)
+                self._unload_pending[key] = (row, value0, float)
                 return (row, -math.inf, math.inf, 0.0)
             self._unload_start[key] = value0 + float(row @ P_prev)
         u = min(self._calls / s.unload_samples, 1.0)
         bound = (1.0 - u) * self._unload_start[key] - u * s.unload_force
         return (row, -math.inf, bound - value0, 0.0)
+
+    def _unload_tangent_rows(self, key: int, row, value0: float, P_prev):
+        """The rows ``|value0 + row . P| <= bound`` of an unloading point contact's tangential
+        force, the bound ramping from its magnitude at the phase's first sample (at that
+        sample's P_Ld: the first sample has no bound) to ``unload_tangential`` over the same
+        samples as its normal force."""
+        s = self.settings
+        key = -1 - key  # apart from the normal ramp's start
+        if key not in self._unload_start:
+            if P_prev is None:
+                self._unload_pending[key] = (row, value0, abs)
+                return []
+            self._unload_start[key] = abs(value0 + float(row @ P_prev))
+        u = min(self._calls / s.unload_samples, 1.0)
+        bound = (1.0 - u) * self._unload_start[key] + u * s.unload_tangential
+        return [(row, -math.inf, bound - value0, 0.0), (-row, -math.inf, bound + value0, 0.0)]
 
     def contact_rows(self, h, q, v, F_hm=None, foot_loads=None, P_prev=None):
         """``(normal, friction)``: lists of (row (6,) on P [N/N], lower, upper, its margin [N])
@@ -255,6 +285,10 @@ class ContactAwareAllocator:
             nG = -sth * G[start] + cth * G[start + 1]
             if start in self._unload_point:
                 normal.append(self._unload_row(start, nG, n0, P_prev))
+                if math.isfinite(s.unload_tangential):  # and its tangential force, to 0
+                    t0 = cth * lam0[start] + sth * lam0[start + 1]
+                    tG = cth * G[start] + sth * G[start + 1]
+                    normal.extend(self._unload_tangent_rows(start, tG, t0, P_prev))
                 continue
             normal.append((nG, s.normal_margin - n0, inf, s.normal_margin))
             if s.mu is not None:
@@ -275,8 +309,8 @@ class ContactAwareAllocator:
             except AllocationError:
                 pass  # keep the QP's solution
         self._P_last = P
-        for key, (row, value0) in self._unload_pending.items():  # the unloading ramps start here
-            self._unload_start[key] = value0 + float(row @ P)
+        for key, (row, value0, start) in self._unload_pending.items():  # the unloading ramps start here
+            self._unload_start[key] = start(value0 + float(row @ P))
         self._unload_pending.clear()
         return P
 

@@ -21,6 +21,7 @@ __all__ = [
     "PAYLOAD_COM",
     "START_ACCELERATION",
     "START_RAMP_MIN",
+    "UNLOAD_TANGENTIAL",
     "WEARER_BALANCE_MARGIN",
     "WEARER_MASS",
     "WalkParameters",
@@ -59,6 +60,7 @@ def walk_gain_overrides(
     human_feedforward: float = 0.0,
     heel_strike_K4: float | None = None,
     allocation_smoothing: int = 0,
+    unload_tangential: float = math.inf,
 ) -> dict:
     """The walk's override of :data:`exo_pin.control.presets.GAINS`: C2 runs its single-support
     set (the paper's LSP gains, K2 = 40, K3 = 100, K4 = 100) in every phase, with
@@ -100,6 +102,8 @@ def walk_gain_overrides(
       walk goes further without it (the unilateral default: off).
     - ``allocation_smoothing`` (samples, :attr:`~exo_pin.control.contact_allocation.ContactAllocation.smoothing_samples`):
       the overactuated phases' allocation moves towards the QP's solution by 1/n per sample.
+    - ``unload_tangential`` [N] (:attr:`~exo_pin.control.contact_allocation.ContactAllocation.unload_tangential`):
+      an unloading toe's tangential force ramps to it with its normal force (inf: free).
     - ``human_feedforward`` (FARC, :attr:`~exo_pin.control.intent.FARCGains.human_feedforward`):
       0 for the paper's FARC (the phase-locked walk), 1 to remove the lag force K v / K1 with
       the wearer's measured pose.
@@ -117,6 +121,7 @@ def walk_gain_overrides(
             point_margin=point_margin,
             relax=relax,
             smoothing_samples=int(allocation_smoothing),
+            unload_tangential=float(unload_tangential),
         )
     gains = replace(ARCGains.paper("LSP"), contact=contact, impact_observer=True)
     c2 = {"DSP": gains, "default": gains}
@@ -166,6 +171,13 @@ def start_ramp_for(speed: float) -> float:
 #: 80 N stops the walk at 0.26 s (40 N completes).
 WEARER_BALANCE_MARGIN = 80.0
 
+#: The end of an unloading toe's tangential-force ramp [N] (:attr:`WalkParameters.unload_tangential`).
+#: Without it (the toe's normal force alone ramped to -40 N) the toe kept a tangential load as
+#: its normal force fell, slid, and C2's pinned-toe model no longer matched it: at 1 m/s with
+#: 20 kg the toe slid loaded for 0.23 s and the walk stopped in the first toe off; the 6-step
+#: default walk's largest stance slip was 0.40 mm (0.019 mm with it; docs/walk.md).
+UNLOAD_TANGENTIAL = 1.0
+
 #: Per contact model, the walk's defaults of the settings left None in :class:`WalkParameters`:
 #: the phase-locked walk is the paper's set-up (and today's results); the unilateral walk needs
 #: the wearer's pose feed-forward, contact-aware rows in every phase, FARC's balancing force
@@ -182,6 +194,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "start_ramp": 0.0,
         "heel_strike_K4": 0.0,
         "allocation_smoothing": 0,
+        "unload_tangential": math.inf,
         "wearer_mass": 0.0,
         "standing_start": False,
         "pendulum_height": 0.0,
@@ -196,6 +209,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "start_ramp": START_RAMP_MIN,  # None: start_ramp_for(pattern.speed)
         "heel_strike_K4": 0.0,
         "allocation_smoothing": 50,
+        "unload_tangential": UNLOAD_TANGENTIAL,
         "wearer_mass": WEARER_MASS,
         "standing_start": True,
         "pendulum_height": 0.0,
@@ -252,6 +266,9 @@ class WalkParameters:
             wearer the normal margin :data:`WEARER_BALANCE_MARGIN`; False: none).
         allocation_smoothing: samples over which the overactuated phases' allocation moves to
             the QP's solution (:func:`walk_gain_overrides`); 0: at once.
+        unload_tangential: at a toe off, the unloading toe's predicted tangential force ramps
+            to at most this [N] with its normal force (:func:`walk_gain_overrides`); inf: no
+            bound. None: the contact model's default (unilateral :data:`UNLOAD_TANGENTIAL`).
         heel_strike_K4: C2's K4 in heel strike [1/s] (:func:`walk_gain_overrides`); 0: the
             other phases' (K4 = 100).
         start_ramp: the wearer starts at rest and reaches the gait's pace over this time [s]
@@ -295,6 +312,7 @@ class WalkParameters:
     start_ramp: float | None = None
     heel_strike_K4: float | None = None
     allocation_smoothing: int | None = None
+    unload_tangential: float | None = None
     standing_start: bool | None = None
     pendulum_height: float | None = None
 
@@ -376,6 +394,12 @@ class WalkParameters:
         k4 = self.heel_strike_K4
         if isinstance(k4, bool) or not isinstance(k4, int | float) or not (math.isfinite(k4) and k4 >= 0.0):
             raise ParameterError(f"WalkParameters.heel_strike_K4: expected a gain >= 0 [1/s], got {k4!r}")
+        ut = self.unload_tangential
+        if isinstance(ut, bool) or not isinstance(ut, int | float) or not ut >= 0.0:
+            raise ParameterError(
+                f"WalkParameters.unload_tangential: expected a force >= 0 [N] or inf, got {ut!r}"
+            )
+        object.__setattr__(self, "unload_tangential", float(ut))
         if self.balance is True:
             loaded = self.wearer_mass is not None and self.wearer_mass > 0.0
             margin = WEARER_BALANCE_MARGIN if loaded else BalanceReference().normal_margin
