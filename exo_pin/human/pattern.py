@@ -89,6 +89,17 @@ class WalkingPattern:
             feet at the first heel off and toe off of a quasi-static start), fading out by the
             middle of the next double support (:func:`~exo_pin.human.footprints.pace_x`); in
             [0, step_length]. 0 (default): none.
+        height_harmonics: beyond the clinical gait: the hip's height is the clinical stance-leg
+            height's step-periodic profile truncated to its mean and first K harmonics (of the
+            step frequency) (:class:`~exo_pin.human.WalkingMotion`, step 2). The clinical
+            profile bridges each double support with a cubic, and at speed its kinks ask the
+            hip for vertical accelerations no ground can give: at 100 steps/min x 0.6 m the
+            wearer's back would fall at up to 16.6 m/s^2 after each heel strike (the ground
+            would have to pull with 0.7 body weights), and an exoskeleton that follows it
+            loses its feet. With K = 2 (default) the hip's vertical acceleration stays within
+            +-2.3 m/s^2 there (+-0.7 m/s^2 at the default pace), the +-0.2 g that the wearer's
+            double-hump ground reaction carries (:class:`~exo_pin.human.wearer.WearerLoad`);
+            the excursion is 16.5 mm instead of 20.8 mm. 0: the clinical profile itself.
     """
 
     steps: int = 6
@@ -109,6 +120,7 @@ class WalkingPattern:
     initiation_steps: int = 0
     first_step_fraction: float = 0.6
     initiation_shift: float = 0.0
+    height_harmonics: int = 2
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, (int, np.integer)) or self.steps < 1:
@@ -158,6 +170,10 @@ class WalkingPattern:
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
             raise ParameterError(f"WalkingPattern.initiation_steps: expected an integer >= 0, got {k!r}")
         object.__setattr__(self, "initiation_steps", int(k))
+        k = self.height_harmonics
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+            raise ParameterError(f"WalkingPattern.height_harmonics: expected an integer >= 0, got {k!r}")
+        object.__setattr__(self, "height_harmonics", int(k))
         x = finite_number("WalkingPattern.first_step_fraction", self.first_step_fraction)
         if not 0.0 < x <= 1.0:
             raise ParameterError(f"WalkingPattern.first_step_fraction: expected a value in (0, 1], got {x!r}")

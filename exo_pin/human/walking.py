@@ -124,7 +124,9 @@ class WalkingMotion(GridMotion):
        clinical stance leg's height ``h = y_ankle + L_s cos(alpha - beta) + L_t cos(alpha)``
        (``y_ankle`` with the clinical foot resting on its heel or toe)
        (the flat-foot leg's in single support, bridged across double support by a cubic
-       Hermite matching value and slope), lowered by the constant that keeps every knee at least
+       Hermite matching value and slope; of that step-periodic profile only the mean and the
+       first ``pattern.height_harmonics`` harmonics are kept, default 2: the cubic's kinks
+       would ask for vertical accelerations beyond g at speed), lowered by the constant that keeps every knee at least
        ``min_knee_flexion`` bent over the whole walk (bisection). With
        ``pattern.pendulum_height`` > 0 the hip's x is instead a linear inverted pendulum on the
        wearer's centre of pressure (:func:`~exo_pin.human.footprints.pendulum_offset`; the swing foot is still carried
@@ -231,7 +233,7 @@ class WalkingMotion(GridMotion):
         offset = pendulum_offset(pattern, geo, h) if pattern.pendulum_height > 0.0 else None
 
         def clinical_hip(s):  # the swing foot is carried from the clinical pelvis height
-            return _pelvis(pattern, gait, geo, s, 0.0)
+            return _pelvis(pattern, gait, geo, s, 0.0, harmonics=0)
 
         feet = [
             _foot(pattern, gait, geo, sigma, k, clinical_hip) for k, sigma in enumerate((sigma_l, sigma_r))
@@ -357,14 +359,39 @@ def _clinical_leg(gait: GaitReference, s):
 
 
 def _pelvis(
-    pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, sigma_r, drop: float, offset=None
+    pattern: WalkingPattern,
+    gait: GaitReference,
+    geo: LegGeometry,
+    sigma_r,
+    drop: float,
+    offset=None,
+    harmonics: int | None = None,
 ):
     """Hip point (x, y) [m], arrays like sigma_r (the right-foot clock); ``offset``: a function of
-    sigma_r added to x (:func:`~exo_pin.human.footprints.pendulum_offset`), or None."""
+    sigma_r added to x (:func:`~exo_pin.human.footprints.pendulum_offset`), or None;
+    ``harmonics``: the height's harmonics kept (None: ``pattern.height_harmonics``; 0: the
+    clinical profile)."""
     sigma_r = np.asarray(sigma_r, dtype=float)
-    D = pattern.double_support
     x = pace_x(pattern, sigma_r)
-    g = np.mod(sigma_r, 0.5)  # the height repeats every step (equal legs)
+    if offset is not None:
+        x = x + offset(sigma_r)
+    K = pattern.height_harmonics if harmonics is None else harmonics
+    if K == 0:
+        return x, _step_height(pattern, gait, geo, np.mod(sigma_r, 0.5)) - drop
+    # the step-periodic profile's mean and first K harmonics (of the step, g in [0, 1/2))
+    n = 4096
+    c = np.fft.rfft(_step_height(pattern, gait, geo, np.arange(n) * (0.5 / n))) / n
+    w = 4.0 * np.pi * np.mod(sigma_r, 0.5)  # 2 pi x the step phase
+    y = np.full_like(sigma_r, c[0].real)
+    for k in range(1, K + 1):
+        y += 2.0 * (c[k].real * np.cos(k * w) - c[k].imag * np.sin(k * w))
+    return x, y - drop
+
+
+def _step_height(pattern: WalkingPattern, gait: GaitReference, geo: LegGeometry, g):
+    """The clinical hip height [m] at the step phase(s) g = sigma_r mod 1/2: the stance leg's
+    in single support, a cubic Hermite across double support."""
+    D = pattern.double_support
     bridge = g < D
     y = np.empty_like(g)
     y[~bridge] = _clinical_height(gait, geo, g[~bridge])
@@ -377,9 +404,7 @@ def _pelvis(
     u = g[bridge] / D
     u2, u3 = u * u, u * u * u
     y[bridge] = (2 * u3 - 3 * u2 + 1) * h0 + (u3 - 2 * u2 + u) * d0 + (-2 * u3 + 3 * u2) * h1 + (u3 - u2) * d1
-    if offset is not None:
-        x = x + offset(sigma_r)
-    return x, y - drop
+    return y
 
 
 def _clinical_height(gait: GaitReference, geo: LegGeometry, s):
