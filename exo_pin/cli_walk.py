@@ -98,6 +98,15 @@ def add_walk_arguments(parser: argparse.ArgumentParser) -> None:
     )
     cli_guard.number_option(
         parser,
+        "--height-harmonics",
+        cli_guard.nonnegative_int,
+        None,
+        "K",
+        "the wearer's hip height keeps the clinical profile's mean and first K step harmonics (default 2 "
+        "with --contact unilateral, 0 with phase: the clinical profile; docs/walk.md)",
+    )
+    cli_guard.number_option(
+        parser,
         "--initiation-steps",
         cli_guard.nonnegative_int,
         None,
@@ -211,6 +220,7 @@ def walk_parameters(args: argparse.Namespace) -> WalkParameters:
         payload_known=not args.payload_unknown,
         log_rate=args.log_rate,
         pendulum_height=args.pendulum_height,
+        height_harmonics=args.height_harmonics,
     )
     cadence = args.cadence if args.walk_speed is None else params.pattern.cadence
     cli_guard.check_walk_options(args.steps, cadence, params.pattern, params.dt)

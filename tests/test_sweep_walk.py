@@ -132,6 +132,7 @@ def test_every_walk_key_reaches_the_walk(tmp_path):
         "wearer_mass_kg": 60.0,
         "mu": 0.5,
         "pendulum_height_m": 0.9,
+        "height_harmonics": 3,
         "initiation_steps": 2,
         "first_step_fraction": 0.5,
         "initiation_shift_m": 0.1,
@@ -154,6 +155,7 @@ def test_every_walk_key_reaches_the_walk(tmp_path):
     )
     assert (p.pattern.cadence, p.pattern.step_length) == (70.0, 0.4)
     assert p.pendulum_height == p.pattern.pendulum_height == 0.9
+    assert p.height_harmonics == p.pattern.height_harmonics == 3
     assert (p.pattern.initiation_steps, p.pattern.first_step_fraction, p.pattern.initiation_shift) == (
         2,
         0.5,

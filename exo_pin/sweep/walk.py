@@ -24,6 +24,8 @@ key                      ``exo-pin walk``              value
 ``mu``                   ``--friction``                the ground's friction coefficient > 0
 ``pendulum_height_m``    ``--pendulum-height``         the wearer's hip as an inverted pendulum [m]
                                                        >= 0 (0: at the gait's pace)
+``height_harmonics``     ``--height-harmonics``        the wearer's hip height: the clinical profile's
+                                                       first K step harmonics, integer >= 0
 ``initiation_steps``     ``--initiation-steps``        gait initiation: the first N steps shorter,
                                                        integer >= 0 (default 0)
 ``first_step_fraction``  ``--first-step-fraction``     the first step / the step length, in (0, 1]
@@ -89,6 +91,7 @@ WALK_KEYS: dict[str, str] = {
     "wearer_mass_kg": "number",
     "mu": "number",
     "pendulum_height_m": "number",
+    "height_harmonics": "int",
     "initiation_steps": "int",
     "first_step_fraction": "number",
     "initiation_shift_m": "number",
@@ -168,7 +171,7 @@ def check_walk_value(path: Path, where: str, key: str, value: Any) -> Any:
     kind = WALK_KEYS[key]
     number = not isinstance(value, bool) and isinstance(value, (int, float))
     if kind == "int":
-        low = 0 if key == "initiation_steps" else 1
+        low = 0 if key in ("initiation_steps", "height_harmonics") else 1
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise SweepError(path, where, expected=f"an integer >= {low}", value=value)
         return int(value)
@@ -239,6 +242,7 @@ _FIELD_KEYS = {
     "payload_known": "payload_known",
     "mu": "mu",
     "pendulum_height": "pendulum_height_m",
+    "height_harmonics": "height_harmonics",
     "initiation_steps": "initiation_steps",
     "first_step_fraction": "first_step_fraction",
     "initiation_shift": "initiation_shift_m",
@@ -307,8 +311,21 @@ def walk_point(values: Mapping[str, Any], controller: str) -> WalkPoint:
 
 
 def walk_identity(point: WalkPoint) -> dict[str, Any]:
-    """Every field of the point's resolved parameters (plain data, the pattern's included)."""
-    return {"task": "walk", "walk": asdict(point.parameters)}
+    """Every field of the point's resolved parameters (plain data, the pattern's included; an
+    infinite bound such as the phase walk's ``unload_tangential`` as the string ``"inf"``, which
+    strict JSON can hash)."""
+    return {"task": "walk", "walk": _finite(asdict(point.parameters))}
+
+
+def _finite(obj: Any) -> Any:
+    """``obj`` with every non-finite float written as its name (``"inf"``, ``"nan"``)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_finite(v) for v in obj)
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return repr(obj)
+    return obj
 
 
 def walk_model_files(point: WalkPoint) -> dict[str, Path]:

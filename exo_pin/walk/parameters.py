@@ -14,6 +14,7 @@ from ..interface import InterfaceParameters
 __all__ = [
     "CONTACT_DEFAULTS",
     "CONTACT_MODELS",
+    "HIP_HEIGHT_HARMONICS",
     "LOG_RATE",
     "MAX_PAYLOAD_KG",
     "NORMAL_FORCE_MARGIN",
@@ -178,6 +179,11 @@ WEARER_BALANCE_MARGIN = 80.0
 #: default walk's largest stance slip was 0.40 mm (0.019 mm with it; docs/walk.md).
 UNLOAD_TANGENTIAL = 1.0
 
+#: The harmonics of the wearer's hip height the unilateral walk keeps
+#: (:attr:`WalkParameters.height_harmonics`, :attr:`~exo_pin.human.WalkingPattern.height_harmonics`);
+#: the phase walk keeps the clinical profile (0) and its results.
+HIP_HEIGHT_HARMONICS = 2
+
 #: Per contact model, the walk's defaults of the settings left None in :class:`WalkParameters`:
 #: the phase-locked walk is the paper's set-up (and today's results); the unilateral walk needs
 #: the wearer's pose feed-forward, contact-aware rows in every phase, FARC's balancing force
@@ -198,6 +204,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "wearer_mass": 0.0,
         "standing_start": False,
         "pendulum_height": 0.0,
+        "height_harmonics": 0,
     },
     "unilateral": {
         "dynamic_start": False,
@@ -213,6 +220,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "wearer_mass": WEARER_MASS,
         "standing_start": True,
         "pendulum_height": 0.0,
+        "height_harmonics": HIP_HEIGHT_HARMONICS,
     },
 }
 
@@ -283,6 +291,10 @@ class WalkParameters:
         pendulum_height: the wearer's hip as a linear inverted pendulum of this height [m]
             (:attr:`~exo_pin.human.WalkingPattern.pendulum_height`, it replaces the pattern's);
             0: the hip at the gait's pace. None: the contact model's default (0).
+        height_harmonics: the harmonics of the clinical hip height the wearer keeps
+            (:attr:`~exo_pin.human.WalkingPattern.height_harmonics`, it replaces the
+            pattern's); 0: the clinical profile. None: the contact model's default
+            (unilateral :data:`HIP_HEIGHT_HARMONICS`, phase 0).
         dynamic_start, human_feedforward, point_margin, allocation_mu, relax: None takes the
             contact model's default (:data:`CONTACT_DEFAULTS`).
     """
@@ -315,6 +327,7 @@ class WalkParameters:
     unload_tangential: float | None = None
     standing_start: bool | None = None
     pendulum_height: float | None = None
+    height_harmonics: int | None = None
 
     def __post_init__(self):
         if self.wearer_mass is not None and (
@@ -383,6 +396,10 @@ class WalkParameters:
         if isinstance(h, bool) or not isinstance(h, int | float) or not (math.isfinite(h) and h >= 0.0):
             raise ParameterError(f"WalkParameters.pendulum_height: expected a height >= 0 [m], got {h!r}")
         object.__setattr__(self, "pattern", replace(self.pattern, pendulum_height=float(h)))
+        k = self.height_harmonics
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ParameterError(f"WalkParameters.height_harmonics: expected an integer >= 0, got {k!r}")
+        object.__setattr__(self, "pattern", replace(self.pattern, height_harmonics=k))
         if not isinstance(self.standing_start, bool):
             raise ParameterError(
                 f"WalkParameters.standing_start: expected True, False or None, got {self.standing_start!r}"
