@@ -175,8 +175,9 @@ WEARER_BALANCE_MARGIN = 80.0
 #: The end of an unloading toe's tangential-force ramp [N] (:attr:`WalkParameters.unload_tangential`).
 #: Without it (the toe's normal force alone ramped to -40 N) the toe kept a tangential load as
 #: its normal force fell, slid, and C2's pinned-toe model no longer matched it: at 1 m/s with
-#: 20 kg the toe slid loaded for 0.23 s and the walk stopped in the first toe off; the 6-step
-#: default walk's largest stance slip was 0.40 mm (0.019 mm with it; docs/walk.md).
+#: 20 kg (and gait initiation) the toe slid loaded for 0.23 s and the walk stopped in the first
+#: toe off; the 6-step default walk's largest stance slip was 0.40 mm (0.015 mm with it;
+#: docs/walk.md, "A toe off that sheds its load").
 UNLOAD_TANGENTIAL = 1.0
 
 #: The harmonics of the wearer's hip height the unilateral walk keeps
