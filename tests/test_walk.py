@@ -258,6 +258,21 @@ def test_walk_parameters_reject_a_bad_margin():
         WalkParameters(normal_force_margin=-5.0)
 
 
+def test_walk_blend_time_follows_the_stride():
+    """0.1 s at the default 55 steps/min (bit for bit), in proportion to a shorter stride, never
+    longer at a slower cadence; an explicit value is kept and checked."""
+    from exo_pin.walk.parameters import BLEND_TIME, blend_time_for
+
+    assert WalkParameters().blend_time == BLEND_TIME == 0.1
+    assert WalkParameters(contact="phase").blend_time == 0.1
+    fast = WalkParameters(pattern=WalkingPattern(cadence=100.0, step_length=0.6))
+    assert fast.blend_time == pytest.approx(0.1 * 55.0 / 100.0, rel=1e-12)
+    assert blend_time_for(120.0 / 40.0) == 0.1
+    assert WalkParameters(blend_time=0.2).blend_time == 0.2
+    with pytest.raises(ParameterError, match=r"WalkParameters.blend_time"):
+        WalkParameters(blend_time=-1.0)
+
+
 def test_walk_parameters_unload_tangential_defaults_and_rejects():
     """The unilateral walk sheds the toe's tangential force at toe off (UNLOAD_TANGENTIAL), the
     phase walk has no unloading phases (inf); a negative or NaN bound is a one-line error."""

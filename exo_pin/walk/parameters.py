@@ -12,6 +12,8 @@ from ..human import WalkingPattern
 from ..interface import InterfaceParameters
 
 __all__ = [
+    "BLEND_STRIDE",
+    "BLEND_TIME",
     "CONTACT_DEFAULTS",
     "CONTACT_MODELS",
     "HIP_HEIGHT_HARMONICS",
@@ -26,6 +28,7 @@ __all__ = [
     "WEARER_BALANCE_MARGIN",
     "WEARER_MASS",
     "WalkParameters",
+    "blend_time_for",
     "start_ramp_for",
     "walk_gain_overrides",
 ]
@@ -153,6 +156,27 @@ START_ACCELERATION = 1.0
 START_RAMP_MIN = 0.6
 
 
+#: The walk's blend of FARC's invkine jumps [s] at its default stride (55 steps/min, 2.18 s)
+#: (:func:`blend_time_for`).
+BLEND_TIME = 0.1
+BLEND_STRIDE = 120.0 / 55.0
+
+
+def blend_time_for(stride_time: float) -> float:
+    """The blend time [s] for a stride of ``stride_time`` [s]: :data:`BLEND_TIME` at the
+    default stride, in proportion to the stride otherwise (at most :data:`BLEND_TIME`).
+
+    The blend absorbs the jump of FARC's invkine at a heel strike or foot flat
+    (:class:`~exo_pin.control.differentiator.BumplessFilter`). It should end within the phase
+    it starts in, whose length is a fraction of the stride: when the next switch changes C2's
+    independent coordinates mid-blend, they start with the blend's remaining offset as a
+    tracking error. At 100 steps/min the double support after foot flat lasts 44 ms, and with
+    0.1 s the switch to toe off found the stance ankle 17 mrad from its target (C2's virtual
+    torque 130 -> 1 130 N m, the allocation infeasible); docs/walk.md.
+    """
+    return BLEND_TIME * min(1.0, float(stride_time) / BLEND_STRIDE)
+
+
 def start_ramp_for(speed: float) -> float:
     """The unilateral walk's default start ramp [s] for a walk at ``speed`` [m/s]: the wearer
     reaches the speed with a peak acceleration of :data:`START_ACCELERATION` (the ramp's clock
@@ -266,6 +290,8 @@ class WalkParameters:
         max_constraint_residual: constraint drift [m, rad] that stops the run.
         blend_time: how long the desired motion takes to absorb the jump of FARC's invkine
             at a phase switch [s] (:class:`~exo_pin.control.differentiator.BumplessFilter`).
+            None (default): :func:`blend_time_for` the pattern's stride, 0.1 s at the default
+            55 steps/min and shorter in proportion at a faster cadence.
         normal_force_margin: C2's contact-aware allocation keeps the predicted normal ground
             forces >= this [N] (:func:`walk_gain_overrides`); None: the plain allocation.
         human_feedforward, point_margin, allocation_mu, relax: the controller's settings of
@@ -308,7 +334,7 @@ class WalkParameters:
     switch_tolerance: float = 1e-4
     mu: float = 0.8
     max_constraint_residual: float = 1e-6
-    blend_time: float = 0.1
+    blend_time: float | None = None
     normal_force_margin: float | None = NORMAL_FORCE_MARGIN
     contact: str = "unilateral"
     wearer_mass: float | None = None
@@ -428,6 +454,8 @@ class WalkParameters:
             )
         if not isinstance(self.pattern, WalkingPattern):
             raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
+        if self.blend_time is None:
+            object.__setattr__(self, "blend_time", blend_time_for(self.pattern.stride_time))
         for name in (
             "translational_stiffness",
             "rotational_stiffness",
