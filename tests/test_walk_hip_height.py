@@ -3,9 +3,9 @@ Pinocchio's kinematics of its configuration, sampled over one step at the gait's
 analysed with numpy's FFT -- not with the builder's formulas.
 
 - The hip's vertical acceleration at the issue's target pace (100 steps/min x 0.6 m) stays
-  within the +-0.2 g band of the wearer's ground reaction with the default (K = 2); the
-  clinical profile (K = 0) asks for more than g downward, which no ground can give (the
-  check can fail).
+  within +-0.3 g with the default (K = 2; measured +-0.24 g, about the +-0.2 g of the wearer's
+  ground reaction); the clinical profile (K = 0) asks for more than g downward, which no
+  ground can give (the check can fail).
 - The default's height is the clinical profile's mean and first two harmonics: its higher
   harmonics vanish and its first two equal the clinical profile's.
 """

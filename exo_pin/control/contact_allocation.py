@@ -309,7 +309,8 @@ class ContactAwareAllocator:
             except AllocationError:
                 pass  # keep the QP's solution
         self._P_last = P
-        for key, (row, value0, start) in self._unload_pending.items():  # the unloading ramps start here
+        # the unloading ramps start here, at this sample's force (a tangential ramp's magnitude)
+        for key, (row, value0, start) in self._unload_pending.items():
             self._unload_start[key] = start(value0 + float(row @ P))
         self._unload_pending.clear()
         return P

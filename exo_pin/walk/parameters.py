@@ -171,8 +171,9 @@ def blend_time_for(stride_time: float) -> float:
     it starts in, whose length is a fraction of the stride: when the next switch changes C2's
     independent coordinates mid-blend, they start with the blend's remaining offset as a
     tracking error. At 100 steps/min the double support after foot flat lasts 44 ms, and with
-    0.1 s the switch to toe off found the stance ankle 17 mrad from its target (C2's virtual
-    torque 130 -> 1 130 N m, the allocation infeasible); docs/walk.md.
+    0.1 s (and the pendulum hip) the switch to toe off found the stance ankle 17 mrad from its
+    target (C2's virtual torque 130 -> 1 130 N m, the allocation infeasible); docs/walk.md.
+    The rule keeps 0.1 s at the default stride and never lengthens the blend.
     """
     return BLEND_TIME * min(1.0, float(stride_time) / BLEND_STRIDE)
 
