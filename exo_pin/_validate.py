@@ -79,18 +79,26 @@ def integer_at_least(name: str, value, minimum: int) -> int:
 
 
 def number_at_least(
-    name: str, value, minimum: float = 0.0, *, strict: bool = False, unit: str = "", none_ok: bool = False
+    name: str,
+    value,
+    minimum: float = 0.0,
+    *,
+    strict: bool = False,
+    unit: str = "",
+    none_ok: bool = False,
+    inf_ok: bool = False,
 ):
     """``value`` unchanged if it is a finite number >= ``minimum`` (> with ``strict``; None
-    passes with ``none_ok``); a ParameterError naming ``name`` and the expectation otherwise:
-    "expected a positive number", "expected a number >= 0 [N] or None", ...
+    passes with ``none_ok``, +inf with ``inf_ok``); a ParameterError naming ``name`` and the
+    expectation otherwise: "expected a positive number", "expected a number >= 0 [N] or None", ...
 
     Args:
         unit: shown after the bound, e.g. ``"[N]"``.
     """
     if value is None and none_ok:
         return value
-    ok = not isinstance(value, bool) and isinstance(value, int | float | np.number) and math.isfinite(value)
+    ok = not isinstance(value, bool) and isinstance(value, int | float | np.number)
+    ok = ok and (math.isfinite(value) or (inf_ok and value == math.inf))
     if ok and (value > minimum if strict else value >= minimum):
         return value
     if strict and minimum == 0.0:
@@ -99,4 +107,5 @@ def number_at_least(
         expected = f"a number {'>' if strict else '>='} {minimum:g}"
     expected += f" {unit}" if unit else ""
     expected += " or None" if none_ok else ""
+    expected += " or inf" if inf_ok else ""
     raise ParameterError(f"{name}: expected {expected}, got {value!r}")

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _validate, constrained
-from ..exceptions import AllocationError, ParameterError
+from ..exceptions import AllocationError
 from ..hydraulics import HydraulicParameters, friction_torques
 from .allocation import QPAllocator, allocate_square, double_support_ratio_rows
 
@@ -86,14 +86,7 @@ class ContactAllocation:
         _validate.integer_at_least(name + "unload_samples", self.unload_samples, 1)
         _validate.integer_at_least(name + "smoothing_samples", self.smoothing_samples, 0)
         _validate.number_at_least(name + "unload_force", self.unload_force, unit="[N]")
-        if not (
-            isinstance(self.unload_tangential, int | float)
-            and not isinstance(self.unload_tangential, bool)
-            and self.unload_tangential >= 0.0
-        ):
-            raise ParameterError(
-                f"{name}unload_tangential: expected a force >= 0 [N] or inf, got {self.unload_tangential!r}"
-            )
+        _validate.number_at_least(name + "unload_tangential", self.unload_tangential, unit="[N]", inf_ok=True)
         _validate.number_at_least(name + "relax_weight", self.relax_weight, strict=True)
 
 

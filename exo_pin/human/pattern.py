@@ -170,10 +170,8 @@ class WalkingPattern:
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
             raise ParameterError(f"WalkingPattern.initiation_steps: expected an integer >= 0, got {k!r}")
         object.__setattr__(self, "initiation_steps", int(k))
-        k = self.height_harmonics
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
-            raise ParameterError(f"WalkingPattern.height_harmonics: expected an integer >= 0, got {k!r}")
-        object.__setattr__(self, "height_harmonics", int(k))
+        k = _validate.integer_at_least("WalkingPattern.height_harmonics", self.height_harmonics, 0)
+        object.__setattr__(self, "height_harmonics", k)
         x = finite_number("WalkingPattern.first_step_fraction", self.first_step_fraction)
         if not 0.0 < x <= 1.0:
             raise ParameterError(f"WalkingPattern.first_step_fraction: expected a value in (0, 1], got {x!r}")

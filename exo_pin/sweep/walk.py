@@ -311,21 +311,12 @@ def walk_point(values: Mapping[str, Any], controller: str) -> WalkPoint:
 
 
 def walk_identity(point: WalkPoint) -> dict[str, Any]:
-    """Every field of the point's resolved parameters (plain data, the pattern's included; an
-    infinite bound such as the phase walk's ``unload_tangential`` as the string ``"inf"``, which
-    strict JSON can hash)."""
-    return {"task": "walk", "walk": _finite(asdict(point.parameters))}
+    """Every field of the point's resolved parameters (plain data, the pattern's included), as
+    strict JSON (:func:`exo_pin.results.jsonable`: an infinite bound such as the phase walk's
+    ``unload_tangential`` as null; a resolved field is never None otherwise)."""
+    from ..results import jsonable
 
-
-def _finite(obj: Any) -> Any:
-    """``obj`` with every non-finite float written as its name (``"inf"``, ``"nan"``)."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return type(obj)(_finite(v) for v in obj)
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return repr(obj)
-    return obj
+    return {"task": "walk", "walk": jsonable(asdict(point.parameters))}
 
 
 def walk_model_files(point: WalkPoint) -> dict[str, Path]:

@@ -424,9 +424,8 @@ class WalkParameters:
         if isinstance(h, bool) or not isinstance(h, int | float) or not (math.isfinite(h) and h >= 0.0):
             raise ParameterError(f"WalkParameters.pendulum_height: expected a height >= 0 [m], got {h!r}")
         object.__setattr__(self, "pattern", replace(self.pattern, pendulum_height=float(h)))
-        k = self.height_harmonics
-        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
-            raise ParameterError(f"WalkParameters.height_harmonics: expected an integer >= 0, got {k!r}")
+        k = _validate.integer_at_least("WalkParameters.height_harmonics", self.height_harmonics, 0)
+        object.__setattr__(self, "height_harmonics", k)
         object.__setattr__(self, "pattern", replace(self.pattern, height_harmonics=k))
         if not isinstance(self.standing_start, bool):
             raise ParameterError(
