@@ -191,6 +191,9 @@ class Plant:
         contact_state: the unilateral contact state (None for the phase-locked contact).
         contact_events: (t [s], the new state's label) of every contact change.
         penetration_max: the deepest an open point went below the ground before it closed [m].
+        ground_loads: the ground's force on each contact point at the start of the last step
+            (:class:`~exo_pin.contact.PointLoads`: what load cells under the soles read), or
+            None (the phase-locked contact, or before the first step).
 
     Raises:
         ParameterError: an unknown backend, a disturbance, or a set-up the compiled backend
@@ -241,6 +244,7 @@ class Plant:
         self.contact_state: ContactState | None = None
         self.contact_events: list[tuple[float, str]] = []
         self.penetration_max = 0.0
+        self.ground_loads = None
         if contact is not None:
             if not isinstance(contact, UnilateralContact):
                 raise ParameterError(
@@ -441,7 +445,8 @@ class Plant:
             step = self._step(t, t_next, x, u, dt, outs)
             lam, tau, F_hm = self._stage_outputs(outs)
             state = self.contact_state
-            if contact.admissible(state, contact.loads_from_multipliers(state, np.asarray(lam))):
+            self.ground_loads = contact.loads_from_multipliers(state, np.asarray(lam))
+            if contact.admissible(state, self.ground_loads):
                 break
             found = contact.resolve(state, q, v, np.array(tau), self.dynamic_wrench(t, q, v, np.array(F_hm)))
             if not found.changed:

@@ -372,6 +372,7 @@ def simulate(
             control_phase,
             xc[sv] if options.true_velocity else None,
             plant.foot_loads.at(t) if plant.foot_loads is not None else None,
+            getattr(plant, "ground_loads", None),
         )
 
     F0, _ = plant.interaction(0.0, x[sq], x[sv])

@@ -333,3 +333,16 @@ def test_cli_walk_bad_input_is_one_line_exit_2(argv, message, capsys):
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and message in err and "Traceback" not in err, err
+
+
+def test_walk_parameters_swing_ground_defaults_and_rejects():
+    """The swing knows the ground in the unilateral walk, not in the phase walk (whose plant
+    has no unilateral contact to measure); a non-bool is refused."""
+    assert WalkParameters().swing_ground is True
+    assert WalkParameters(contact="phase").swing_ground is False
+    assert WalkParameters(swing_ground=False).swing_ground is False
+    for bad in (1, "yes"):
+        with pytest.raises(
+            ParameterError, match=r"WalkParameters.swing_ground: expected True, False or None"
+        ):
+            WalkParameters(swing_ground=bad)

@@ -90,6 +90,12 @@ class ARCGains:
             phase's plastic impact map (:func:`~exo_pin.constrained.impact_map`, what the plant
             does to the true velocity when a contact locks) before seeding the observer; else
             the estimate is only projected onto the new constraints by S. Default False.
+        swing_ground_known: in this phase, the ground's measured force on the points of a
+            foot the phase holds in the air (``Measurement.ground_loads``, a toe that grazes
+            the ground after toe off) is a known external wrench of the dynamics (observer,
+            Eq. 39, allocation), as the plates' loads are
+            (:class:`~exo_pin.contact.sensing.SwingGroundWrench`). Default False (the paper's
+            C2: a swing foot is free).
     """
 
     K2: float = 40.0
@@ -103,6 +109,7 @@ class ARCGains:
     allocation: str = "auto"
     contact: ContactAllocation | None = None
     impact_observer: bool = False
+    swing_ground_known: bool = False
 
     def __post_init__(self):
         for name in (
@@ -120,6 +127,9 @@ class ARCGains:
             raise ParameterError(
                 f"ARCGains.allocation: expected 'auto', 'square', 'ratio' or 'qp', got {self.allocation!r}"
             )
+        for name in ("impact_observer", "swing_ground_known"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"ARCGains.{name}: expected True or False, got {getattr(self, name)!r}")
         if self.contact is not None and not isinstance(self.contact, ContactAllocation):
             raise ParameterError(
                 f"ARCGains.contact: expected a ContactAllocation or None, got {self.contact!r}"
@@ -167,6 +177,7 @@ class AdaptiveRobustLowLevel:
         #: the wearer's plate loads (Measurement.foot_loads) enter the dynamics as known wrenches
         self.plate_loads_known = True
         self._plate = None
+        self._ground = None
 
     def gains_for(self, phase: Phase) -> ARCGains:
         return self._gain_table.get(phase.name, self._gain_table.get("default", ARCGains()))
@@ -177,6 +188,7 @@ class AdaptiveRobustLowLevel:
         self.params = context.hydraulics
         self.dt = context.dt
         self._plate = None
+        self._ground = None
         m = context.measurement
         self.phase = None
         self._allocator = None
@@ -249,6 +261,15 @@ class AdaptiveRobustLowLevel:
                 self._plate = PlateWrench(self.exo)
             W = self._plate(m.q, m.foot_loads, m.phase)
             m = m._replace(F_hm=np.asarray(m.F_hm, dtype=float) + W, foot_loads=None)
+        if m.ground_loads is not None and self.gains_for(m.phase).swing_ground_known:
+            # the soles' load cells: a swing foot that touches the ground is pushed by it
+            if self._ground is None:
+                from ..contact.sensing import SwingGroundWrench
+
+                self._ground = SwingGroundWrench(self.exo)
+            W = self._ground(m.q, m.ground_loads, m.phase)
+            if W is not None:
+                m = m._replace(F_hm=np.asarray(m.F_hm, dtype=float) + W)
         if m.phase is not self.phase:
             self._enter_phase(m.phase, m)
         if self._tick is not None:

@@ -33,6 +33,9 @@ class Measurement(NamedTuple):
         v: true velocity, shape (9,), only when the simulation feeds it (ablation); else None.
         foot_loads: the wearer's loads on the foot plates as their force sensors read them
             (:class:`exo_pin.human.wearer.FootPlateLoads`), or None without a wearer.
+        ground_loads: the ground's force on the exoskeleton's heel and toe points as load cells
+            under its soles read them (:class:`exo_pin.contact.PointLoads`, world axes), or
+            None (the phase-locked contact: the phase's contact forces are the model's).
     """
 
     t: float
@@ -44,6 +47,7 @@ class Measurement(NamedTuple):
     phase: Phase
     v: np.ndarray | None = None
     foot_loads: Any = None
+    ground_loads: Any = None
 
 
 @dataclass(frozen=True)

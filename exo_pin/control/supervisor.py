@@ -166,11 +166,21 @@ class ContactSwitchSupervisor:
     (the controller unloads the exoskeleton's points) and leaves them pressed until the plant
     lifts them, which gives the next phase's pattern.
 
+    With ``keep_swing_on_graze`` (and a ``wearer``) a swing that follows a toe's unloading
+    phase does not step back into it when the exoskeleton's toe touches the ground again while
+    the wearer's toe is up: the toe grazes the ground while the wearer's rises slowly, and
+    the controller meets that touch as a measured force on a swing foot
+    (:attr:`~exo_pin.control.arc.ARCGains.swing_ground_known`) instead of pinning the toe
+    while the wearer's foot swings on (measured at 1 m/s: the pinned toe stayed put while the
+    wearer's went 11 cm forward, and the cuff's force rose to 1 050 N). A heel off's step back
+    (a heel that lifted and lands again) is kept.
+
     Args:
         phases: the phases whose patterns are recognised (without ``sequence``).
         sequence: optional cyclic phase order to follow (forward only).
         max_skip: with ``sequence``, how many phases one switch may skip.
         wearer: optional ``foot_switches(t) -> (4 bools)`` of the wearer.
+        keep_swing_on_graze: see above (default False: every bounce steps back).
 
     Attributes:
         current: the phase model in use (None before the first call: then the plant's).
@@ -185,7 +195,13 @@ class ContactSwitchSupervisor:
         sequence: Sequence[Phase] | None = None,
         max_skip: int = 2,
         wearer=None,
+        keep_swing_on_graze: bool = False,
     ):
+        if not isinstance(keep_swing_on_graze, bool):
+            raise ParameterError(
+                f"ContactSwitchSupervisor.keep_swing_on_graze: expected True or False, got {keep_swing_on_graze!r}"
+            )
+        self.keep_swing_on_graze = keep_swing_on_graze
         if isinstance(max_skip, bool) or not isinstance(max_skip, int) or max_skip < 0:
             raise ParameterError(
                 f"ContactSwitchSupervisor.max_skip: expected an integer >= 0, got {max_skip!r}"
@@ -257,6 +273,9 @@ class ContactSwitchSupervisor:
                 near = [(self._position + j) % n for j in range(1, self.max_skip + 2)]
                 near.append((self._position - 1) % n)
                 step = next((k for k in near if seq[k].foot_switches == key), None)
+                if step is not None and self._grazing_toe(t, seq[step]):
+                    self._last_pattern = key
+                    return self.current
                 if step is not None:
                     self._position = step
                     found = seq[step]
@@ -271,6 +290,21 @@ class ContactSwitchSupervisor:
         self.current = found
         self.transitions.append((float(t), found.name))
         return found
+
+    def _grazing_toe(self, t: float, back: Phase) -> bool:
+        """Whether a step from the current phase to ``back`` is a toe touching the ground again
+        on the foot the current phase swings, after ``back`` unloaded it, with the wearer's toe
+        up: what ``keep_swing_on_graze`` ignores (class docstring)."""
+        if not (self.keep_swing_on_graze and self.wearer is not None and back.unloading):
+            return False
+        if not all(name.endswith("_toe") for name in back.unloading):
+            return False
+        swinging = {c.foot for c in back.contacts} - {c.foot for c in self.current.contacts}
+        feet = {"left" if name.startswith("l_") else "right" for name in back.unloading}
+        if not feet <= swinging:
+            return False
+        wearer = self.wearer.foot_switches(t)
+        return not any(wearer[_POINT_INDEX[name]] for name in back.unloading)
 
     def _unloading_next(self) -> Phase | None:
         """The sequence's next phase when it unloads points of the current pattern, else None."""

@@ -65,6 +65,7 @@ def walk_gain_overrides(
     heel_strike_K4: float | None = None,
     allocation_smoothing: int = 0,
     unload_tangential: float = math.inf,
+    swing_ground_known: bool = False,
 ) -> dict:
     """The walk's override of :data:`exo_pin.control.presets.GAINS`: C2 runs its single-support
     set (the paper's LSP gains, K2 = 40, K3 = 100, K4 = 100) in every phase, with
@@ -108,6 +109,8 @@ def walk_gain_overrides(
       the overactuated phases' allocation moves towards the QP's solution by 1/n per sample.
     - ``unload_tangential`` [N] (:attr:`~exo_pin.control.contact_allocation.ContactAllocation.unload_tangential`):
       an unloading toe's tangential force ramps to it with its normal force (inf: free).
+    - ``swing_ground_known`` (:attr:`~exo_pin.control.arc.ARCGains.swing_ground_known`): the
+      ground's measured force on a swing foot is a known wrench of C2's dynamics.
     - ``human_feedforward`` (FARC, :attr:`~exo_pin.control.intent.FARCGains.human_feedforward`):
       0 for the paper's FARC (the phase-locked walk), 1 to remove the lag force K v / K1 with
       the wearer's measured pose.
@@ -127,7 +130,12 @@ def walk_gain_overrides(
             smoothing_samples=int(allocation_smoothing),
             unload_tangential=float(unload_tangential),
         )
-    gains = replace(ARCGains.paper("LSP"), contact=contact, impact_observer=True)
+    gains = replace(
+        ARCGains.paper("LSP"),
+        contact=contact,
+        impact_observer=True,
+        swing_ground_known=bool(swing_ground_known),
+    )
     c2 = {"DSP": gains, "default": gains}
     if heel_strike_K4 is not None:
         c2.update({name: replace(gains, K4=float(heel_strike_K4)) for name in ("RHS", "LHS")})
@@ -231,6 +239,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "standing_start": False,
         "pendulum_height": 0.0,
         "height_harmonics": 0,
+        "swing_ground": False,
     },
     "unilateral": {
         "dynamic_start": False,
@@ -247,6 +256,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "standing_start": True,
         "pendulum_height": 0.0,
         "height_harmonics": HIP_HEIGHT_HARMONICS,
+        "swing_ground": True,
     },
 }
 
@@ -323,6 +333,13 @@ class WalkParameters:
             (:attr:`~exo_pin.human.WalkingPattern.height_harmonics`, it replaces the
             pattern's); 0: the clinical profile. None: the contact model's default
             (unilateral :data:`HIP_HEIGHT_HARMONICS`, phase 0).
+        swing_ground: the swing knows the ground: C2 counts the ground's measured force on a
+            foot its phase holds in the air as a known wrench
+            (:attr:`~exo_pin.control.arc.ARCGains.swing_ground_known`), and the supervisor
+            keeps the swing when the toe grazes the ground again after toe off
+            (:class:`~exo_pin.control.supervisor.ContactSwitchSupervisor`'s
+            ``keep_swing_on_graze``). None: the contact model's default (unilateral True,
+            phase False).
         dynamic_start, human_feedforward, point_margin, allocation_mu, relax: None takes the
             contact model's default (:data:`CONTACT_DEFAULTS`).
     """
@@ -356,6 +373,7 @@ class WalkParameters:
     standing_start: bool | None = None
     pendulum_height: float | None = None
     height_harmonics: int | None = None
+    swing_ground: bool | None = None
 
     def __post_init__(self):
         if self.wearer_mass is not None and (
@@ -427,6 +445,10 @@ class WalkParameters:
         k = _validate.integer_at_least("WalkParameters.height_harmonics", self.height_harmonics, 0)
         object.__setattr__(self, "height_harmonics", k)
         object.__setattr__(self, "pattern", replace(self.pattern, height_harmonics=k))
+        if not isinstance(self.swing_ground, bool):
+            raise ParameterError(
+                f"WalkParameters.swing_ground: expected True, False or None, got {self.swing_ground!r}"
+            )
         if not isinstance(self.standing_start, bool):
             raise ParameterError(
                 f"WalkParameters.standing_start: expected True, False or None, got {self.standing_start!r}"

@@ -123,12 +123,15 @@ def run_walk(
             heel_strike_K4=p.heel_strike_K4 or None,
             allocation_smoothing=p.allocation_smoothing,
             unload_tangential=p.unload_tangential,
+            swing_ground_known=p.swing_ground,
         ),
         differentiator=BumplessFilter.factory(p.blend_time),
         balance=p.balance or None,
     )
     if unilateral:
-        supervisor = ContactSwitchSupervisor(sequence=UNILATERAL_WALKING_SEQUENCE, max_skip=1, wearer=human)
+        supervisor = ContactSwitchSupervisor(
+            sequence=UNILATERAL_WALKING_SEQUENCE, max_skip=1, wearer=human, keep_swing_on_graze=p.swing_ground
+        )
     else:
         supervisor = FootSwitchSupervisor(
             tolerance=p.switch_tolerance, human=human, sequence=WALKING_SEQUENCE, max_skip=1
@@ -193,6 +196,7 @@ def run_walk(
         "blend_time_s": p.blend_time,
         "normal_force_margin_N": p.normal_force_margin,
         "unload_tangential_N": p.unload_tangential,
+        "swing_ground": p.swing_ground,
         "payload_com_m": list(p.payload_com),
         "payload_known": p.payload_known,
         "log_rate_Hz": p.log_rate,
