@@ -27,7 +27,7 @@ import numpy as np
 
 from exo_pin.control.balance import BalancingForceReference
 from exo_pin.human import WalkingMotion, WalkingPattern
-from exo_pin.human.wearer import PlateWrench, WearerLoad
+from exo_pin.human.wearer import PlateWrench, WearerLoad, lean_cop_shift
 from exo_pin.model import ExoModel
 from exo_pin.phases import phase_by_name
 from exo_pin.walk import WalkParameters, payload_models
@@ -54,6 +54,11 @@ def main(argv=None) -> int:
         type=float,
         default=0.0,
         help="the hip ahead of its pace until the first toe off [m]",
+    )
+    ap.add_argument(
+        "--wearer-lean",
+        action="store_true",
+        help="the wearer leans to stand the combined centre of mass over its hip (WearerLoad's cop_shift)",
     )
     ap.add_argument("--margin", type=float, default=None, help="normal margin [N] (default the walk's)")
     ap.add_argument(
@@ -91,7 +96,11 @@ def main(argv=None) -> int:
     exo = ExoModel.from_urdf()
     model = payload_models(p, exo).plant
     human = WalkingMotion.build(exo, p.pattern, dt=p.dt)
-    loads = WearerLoad(human, p.wearer_mass, model) if p.wearer_mass > 0.0 else None
+    shift = 0.0
+    if args.wearer_lean:  # the combined centre of mass over the hip on average over the walk
+        grid = np.linspace(0.0, human.t_end, 400)
+        shift = lean_cop_shift(model, np.array([human.at(t).q for t in grid]), p.wearer_mass)
+    loads = WearerLoad(human, p.wearer_mass, model, cop_shift=shift) if p.wearer_mass > 0.0 else None
     plate = PlateWrench(model)
     ref = BalancingForceReference(settings)
     ref.reset(model, p.dt)
@@ -125,7 +134,7 @@ def main(argv=None) -> int:
         f"{p.wearer_mass:g} kg, pendulum height {p.pattern.pendulum_height:g} m (pelvis lowered "
         f"{1e3 * human.pelvis_drop:.1f} mm), margin {settings.normal_margin:g} N, initiation "
         f"{p.pattern.initiation_steps} steps from {p.pattern.first_step_fraction:g} L, shift "
-        f"{p.pattern.initiation_shift:g} m"
+        f"{p.pattern.initiation_shift:g} m, the wearer's centre of pressure {1e3 * shift:.1f} mm forward"
     )
     print(
         f"back F_x needed: RMS {rms:.1f} N, max |F_x| {np.abs(need).max():.1f} N at "

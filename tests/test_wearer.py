@@ -186,3 +186,51 @@ def test_the_unilateral_walk_stands_a_75_kg_wearer_and_ramps_by_its_speed():
         WalkingPattern(start_fraction=0.3)  # neither in the right swing nor standing
     lo, hi = WalkingPattern().standing_window
     assert WalkingPattern(start_fraction=lo).start_fraction == lo and hi > lo
+
+
+def test_cop_shift_moves_the_centre_of_pressure_forward_within_the_sole(exo, standing):
+    """WearerLoad(cop_shift=d): every loaded sample's centre of pressure is the unshifted one
+    plus d, clipped to the sole's heel and toe points (kinematics); the loads are unchanged."""
+    walk, plain = standing
+    d = 0.04
+    shifted = WearerLoad(walk, MASS, exo, cop_shift=d)
+    np.testing.assert_array_equal(shifted.force, plain.force)
+    (lh, lt), (rh, rt) = _points_along_sole(exo, walk, 0)
+    lo, hi = np.array([lh, rh]), np.array([lt, rt])
+    expected = np.clip(plain.cop + d, lo, hi)
+    np.testing.assert_allclose(shifted.cop, expected, rtol=0, atol=1e-12)
+    loaded = plain.force > 0.0
+    moved = shifted.cop[loaded] - plain.cop[loaded]
+    assert moved.max() == pytest.approx(d, abs=1e-12) and moved.min() >= -1e-12
+    assert (moved < d - 1e-9).any(), "test data: some samples must be clipped at the toe"
+    for bad in (float("nan"), "0.1", True):
+        with pytest.raises(Exception, match="cop_shift: expected a finite distance"):
+            WearerLoad(walk, MASS, exo, cop_shift=bad)
+
+
+def test_lean_cop_shift_stands_the_combined_centre_of_mass_over_the_hip(exo, standing):
+    """lean_cop_shift: with the wearer's centre of mass d ahead of the hip, the combined centre
+    of mass of wearer and exoskeleton (with a 20 kg pack behind the hip) is over the hip on
+    average: the exoskeleton's centre of mass summed link by link from the model's inertias
+    (not Pinocchio's centerOfMass)."""
+    from exo_pin.human.wearer import lean_cop_shift
+
+    walk, _ = standing
+    packed = exo.with_added_mass("pelvis", 20.0, (-0.12, 0.35, 0.0))
+    model = packed.model
+    data = model.createData()
+    qs = walk.q[:: max(1, len(walk.q) // 50)]
+    d = lean_cop_shift(packed, qs, MASS)
+    m_e = sum(model.inertias[j].mass for j in range(1, model.njoints))
+    gaps = []
+    for q in qs:
+        pin.forwardKinematics(model, data, q)
+        pin.framesForwardKinematics(model, data, q)
+        moment = sum(
+            model.inertias[j].mass * (data.oMi[j].act(model.inertias[j].lever))[0]
+            for j in range(1, model.njoints)
+        )
+        gaps.append(data.oMf[packed.frame_id("pelvis")].translation[0] - moment / m_e)
+    combined = MASS * d - m_e * np.mean(gaps)  # (m_w (hip + d) + m_e com) - (m_w + m_e) hip, averaged
+    assert abs(combined) < 1e-9, combined
+    assert 0.02 < d < 0.06, f"a 20 kg pack 12 cm behind the hip: the lean is centimetres, got {d}"

@@ -44,7 +44,7 @@ from .. import _validate
 from ..exceptions import ParameterError
 from .walking import WalkingMotion
 
-__all__ = ["FootPlateLoads", "PlateWrench", "WearerLoad", "cuff_offsets", "plate_wrenches"]
+__all__ = ["FootPlateLoads", "PlateWrench", "WearerLoad", "cuff_offsets", "lean_cop_shift", "plate_wrenches"]
 _FEET = (("l_sole", "l_heel", "l_toe", "l_cuff"), ("r_sole", "r_heel", "r_toe", "r_cuff"))
 
 
@@ -70,13 +70,25 @@ class WearerLoad:
         exo: the exoskeleton (its heel and toe offsets along the soles).
         gravity: [m/s^2].
         hump: c of the module docstring, in [0, 1).
+        cop_shift: the wearer's centre of pressure moved forward along each sole by this [m],
+            clipped to the heel and toe points (default 0): a wearer leaning forward to carry
+            what hangs behind its hip (:func:`lean_cop_shift`).
 
     Attributes:
         force: (n, 2) loads [N] on the walk's grid. cop: (n, 2) [m]. spacing: [s].
         mass: [kg].
     """
 
-    def __init__(self, walk: WalkingMotion, mass: float, exo, *, gravity: float = 9.81, hump: float = 0.2):
+    def __init__(
+        self,
+        walk: WalkingMotion,
+        mass: float,
+        exo,
+        *,
+        gravity: float = 9.81,
+        hump: float = 0.2,
+        cop_shift: float = 0.0,
+    ):
         m = float(mass)
         if not (math.isfinite(m) and m >= 0.0):
             raise ParameterError(f"wearer mass: expected a number >= 0 [kg], got {mass!r}")
@@ -98,7 +110,18 @@ class WearerLoad:
         double = half < D
         e = np.where(double, c, c * np.cos(2.0 * np.pi * (half - D) / (0.5 - D)))
         total = m * g * (1.0 + rate**2 * (e - 2.0 * c * D))
-        left_share, cop = pat.wearer_support(sigma_r, _sole_offsets(exo))
+        offsets = _sole_offsets(exo)
+        left_share, cop = pat.wearer_support(sigma_r, offsets)
+        if (
+            isinstance(cop_shift, bool)
+            or not isinstance(cop_shift, int | float)
+            or not math.isfinite(cop_shift)
+        ):
+            raise ParameterError(f"cop_shift: expected a finite distance [m], got {cop_shift!r}")
+        shift = float(cop_shift)
+        if shift:
+            for k, (x_h, x_t) in enumerate(offsets):
+                cop[:, k] = np.clip(cop[:, k] + shift, x_h, x_t)
         self.force = np.ascontiguousarray(np.column_stack((left_share * total, (1.0 - left_share) * total)))
         self.cop = np.ascontiguousarray(cop)
         self.force.flags.writeable = False
@@ -118,6 +141,29 @@ class WearerLoad:
             f"WearerLoad({self.mass:g} kg, mean total {self.force.sum(axis=1).mean():.1f} N, "
             f"peak per foot {self.force.max():.1f} N)"
         )
+
+
+def lean_cop_shift(exo, q: np.ndarray, wearer_mass: float) -> float:
+    """How far forward [m] a wearer of ``wearer_mass`` [kg] moves its centre of pressure to
+    stand the combined centre of mass of wearer and exoskeleton over its hip:
+    ``m_exo mean(x_hip - x_com,exo) / m_wearer`` over the configurations q, shape (9,) or
+    (n, 9) (e.g. samples of the walk), with ``exo`` the exoskeleton as the plant has it (with
+    its pack) and the hip the pelvis frame. A walker carrying a load behind the hip leans
+    forward so that its feet carry the load's moment; the wearer's hip motion is unchanged,
+    its own centre of mass moves ahead of the hip by this much."""
+    m_w = float(wearer_mass)
+    if not (math.isfinite(m_w) and m_w > 0.0):
+        raise ParameterError(f"wearer mass: expected a number > 0 [kg], got {wearer_mass!r}")
+    qs = np.atleast_2d(np.asarray(q, dtype=float))
+    model = exo.model
+    data = model.createData()
+    pelvis = exo.frame_id("pelvis")
+    gap = 0.0
+    for qk in qs:
+        com = pin.centerOfMass(model, data, qk)
+        pin.framesForwardKinematics(model, data, qk)
+        gap += data.oMf[pelvis].translation[0] - com[0]
+    return float(pin.computeTotalMass(model) * gap / len(qs) / m_w)
 
 
 def _sole_offsets(exo) -> tuple[tuple[float, float], ...]:
