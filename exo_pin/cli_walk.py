@@ -145,6 +145,13 @@ def add_walk_arguments(parser: argparse.ArgumentParser) -> None:
         "is --walk-speed",
     )
     parser.add_argument(
+        "--swing-ground",
+        action="store_true",
+        help="experimental, off by default: the controller counts the ground's measured force on a swing "
+        "foot and keeps the swing when the toe grazes the ground after toe off (--contact unilateral; "
+        'docs/walk.md, "The swing and the ground")',
+    )
+    parser.add_argument(
         "--viz",
         action="store_true",
         help="then show the walk in a live meshcat viewer: prints its URL, plays once a browser "
@@ -221,6 +228,7 @@ def walk_parameters(args: argparse.Namespace) -> WalkParameters:
         log_rate=args.log_rate,
         pendulum_height=args.pendulum_height,
         height_harmonics=args.height_harmonics,
+        swing_ground=True if args.swing_ground else None,
     )
     cadence = args.cadence if args.walk_speed is None else params.pattern.cadence
     cli_guard.check_walk_options(args.steps, cadence, params.pattern, params.dt)

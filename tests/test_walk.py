@@ -336,13 +336,28 @@ def test_cli_walk_bad_input_is_one_line_exit_2(argv, message, capsys):
 
 
 def test_walk_parameters_swing_ground_defaults_and_rejects():
-    """The swing knows the ground in the unilateral walk, not in the phase walk (whose plant
-    has no unilateral contact to measure); a non-bool is refused."""
-    assert WalkParameters().swing_ground is True
+    """The swing's knowledge of the ground is off by default (docs/walk.md, "The swing and the
+    ground"), can be switched on, and a non-bool is refused."""
+    assert WalkParameters().swing_ground is False
     assert WalkParameters(contact="phase").swing_ground is False
-    assert WalkParameters(swing_ground=False).swing_ground is False
+    assert WalkParameters(swing_ground=True).swing_ground is True
     for bad in (1, "yes"):
         with pytest.raises(
             ParameterError, match=r"WalkParameters.swing_ground: expected True, False or None"
         ):
             WalkParameters(swing_ground=bad)
+    with pytest.raises(ParameterError, match=r"WalkParameters.swing_ground: needs contact='unilateral'"):
+        WalkParameters(contact="phase", swing_ground=True)
+
+
+def test_cli_swing_ground_switches_it_on_and_refuses_the_phase_walk(capsys):
+    """``--swing-ground`` sets WalkParameters.swing_ground; with ``--contact phase`` it is a
+    one-line error (exit 2)."""
+    from exo_pin.cli import build_parser
+    from exo_pin.cli_walk import walk_parameters
+
+    assert walk_parameters(build_parser().parse_args(["walk", "--swing-ground"])).swing_ground is True
+    assert walk_parameters(build_parser().parse_args(["walk"])).swing_ground is False
+    code = cli.main(["walk", "--contact", "phase", "--swing-ground", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "swing_ground: needs contact='unilateral'" in err, err

@@ -256,7 +256,7 @@ CONTACT_DEFAULTS: dict[str, dict] = {
         "standing_start": True,
         "pendulum_height": 0.0,
         "height_harmonics": HIP_HEIGHT_HARMONICS,
-        "swing_ground": True,
+        "swing_ground": False,
     },
 }
 
@@ -338,8 +338,9 @@ class WalkParameters:
             (:attr:`~exo_pin.control.arc.ARCGains.swing_ground_known`), and the supervisor
             keeps the swing when the toe grazes the ground again after toe off
             (:class:`~exo_pin.control.supervisor.ContactSwitchSupervisor`'s
-            ``keep_swing_on_graze``). None: the contact model's default (unilateral True,
-            phase False).
+            ``keep_swing_on_graze``). Only with the unilateral contact (its plant measures the
+            soles' loads). None: the contact model's default, False (off: at 0.3 and 0.6 m/s it
+            saturated the valves at a toe graze, docs/walk.md "The swing and the ground").
         dynamic_start, human_feedforward, point_margin, allocation_mu, relax: None takes the
             contact model's default (:data:`CONTACT_DEFAULTS`).
     """
@@ -448,6 +449,11 @@ class WalkParameters:
         if not isinstance(self.swing_ground, bool):
             raise ParameterError(
                 f"WalkParameters.swing_ground: expected True, False or None, got {self.swing_ground!r}"
+            )
+        if self.swing_ground and self.contact != "unilateral":
+            raise ParameterError(
+                "WalkParameters.swing_ground: needs contact='unilateral' (the phase walk's plant has no "
+                "ground loads to measure)"
             )
         if not isinstance(self.standing_start, bool):
             raise ParameterError(
