@@ -149,7 +149,7 @@ def add_walk_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="experimental, off by default: the controller counts the ground's measured force on a swing "
         "foot and keeps the swing when the toe grazes the ground after toe off (--contact unilateral; "
-        'docs/walk.md, "The swing and the ground")',
+        'docs/walk.md, "The trailing foot\'s lag, the swing and the ground")',
     )
     parser.add_argument(
         "--viz",

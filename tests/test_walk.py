@@ -336,8 +336,8 @@ def test_cli_walk_bad_input_is_one_line_exit_2(argv, message, capsys):
 
 
 def test_walk_parameters_swing_ground_defaults_and_rejects():
-    """The swing's knowledge of the ground is off by default (docs/walk.md, "The swing and the
-    ground"), can be switched on, and a non-bool is refused."""
+    """The swing's knowledge of the ground is off by default (docs/walk.md, "The trailing
+    foot's lag, the swing and the ground"), can be switched on, and a non-bool is refused."""
     assert WalkParameters().swing_ground is False
     assert WalkParameters(contact="phase").swing_ground is False
     assert WalkParameters(swing_ground=True).swing_ground is True

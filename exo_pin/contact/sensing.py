@@ -6,8 +6,8 @@ off the toe can graze the ground again while the wearer's toe rises slowly (0.6 
 the wearer's toe off at 1 m/s). C2's swing model does not know that force. Its velocity
 observer then reads the ground's push as an acceleration of a free foot: at 1 m/s its estimate
 of the ankle's rate ran to 42 rad/s within 10 ms while the true rate stayed under 0.7 rad/s, and
-C2 answered with 250 N m that pressed the toe down with 1 100 N (docs/walk.md, "The swing
-knows the ground").
+C2 answered with 250 N m that pressed the toe down with 1 100 N (docs/walk.md, "The
+trailing foot's lag, the swing and the ground").
 
 The plant reports the ground force on each contact point (:class:`~exo_pin.contact.PointLoads`,
 what load cells under the heel and toe of each sole read; ``Measurement.ground_loads``).
@@ -16,6 +16,12 @@ in stance into wrenches at those feet's cuffs, stacked like F_hm, so that C2 add
 measured interaction wrench as known external wrenches, as it adds the wearer's plate loads
 (:class:`~exo_pin.human.wearer.PlateWrench`). A foot the phase has in stance gets nothing: its
 ground force is the phase's contact force, which C2's model solves for.
+
+An option, off in the walk by default (``WalkParameters.swing_ground``): the ground's force on
+a touching point is a constraint reaction, and C2's Eq. 39, which compensates known wrenches,
+then presses the point down harder sample after sample -- at 0.3 m/s five or six valves were
+at their limits for 47 ms after a toe graze. Feeding the wrench to the observer alone stopped
+those walks earlier.
 
 A point force ``(F_t, F_n)`` (world x, y) at the point ``p`` is, at the cuff ``c`` of its foot
 (the cuff rides on the foot), the wrench ``(F_t, F_n, (p - c)_x F_n - (p - c)_y F_t)``.

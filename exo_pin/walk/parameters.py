@@ -340,7 +340,7 @@ class WalkParameters:
             (:class:`~exo_pin.control.supervisor.ContactSwitchSupervisor`'s
             ``keep_swing_on_graze``). Only with the unilateral contact (its plant measures the
             soles' loads). None: the contact model's default, False (off: at 0.3 and 0.6 m/s it
-            saturated the valves at a toe graze, docs/walk.md "The swing and the ground").
+            saturated the valves at a toe graze, docs/walk.md, "The trailing foot's lag, the swing and the ground").
         dynamic_start, human_feedforward, point_margin, allocation_mu, relax: None takes the
             contact model's default (:data:`CONTACT_DEFAULTS`).
     """
