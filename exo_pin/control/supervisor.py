@@ -171,9 +171,10 @@ class ContactSwitchSupervisor:
     the wearer's toe is up: the toe grazes the ground while the wearer's rises slowly, and
     the controller meets that touch as a measured force on a swing foot
     (:attr:`~exo_pin.control.arc.ARCGains.swing_ground_known`) instead of pinning the toe
-    while the wearer's foot swings on (measured at 1 m/s: the pinned toe stayed put while the
-    wearer's went 11 cm forward, and the cuff's force rose to 1 050 N). A heel off's step back
-    (a heel that lifted and lands again) is kept.
+    while the wearer's foot swings on (measured at 1 m/s with the pendulum hip and a leaning
+    wearer: the pinned toe stayed put while the wearer's went 11 cm forward, and the cuff's
+    force rose to 1 050 N). A heel off's step back (a heel that lifted and lands again) is kept.
+    Off in the walk by default (``WalkParameters.swing_ground``, docs/walk.md).
 
     Args:
         phases: the phases whose patterns are recognised (without ``sequence``).
