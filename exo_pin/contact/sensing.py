@@ -32,12 +32,14 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .unilateral import POINT_FRAMES, PointLoads
+from .unilateral import EXO_FEET, POINT_FRAMES, PointLoads
 
 __all__ = ["SwingGroundWrench"]
 
-#: Each point's foot ("left", "right") and the F_hm index of that foot's cuff x.
-_POINT_FOOT = {name: ("left", 3) if name.startswith("l_") else ("right", 6) for name in POINT_FRAMES}
+#: Each point's foot ("left", "right") and the F_hm index of that foot's cuff x (l_cuff 3, r_cuff 6).
+_POINT_FOOT = {
+    point: (foot.name, 3 + 3 * k) for k, foot in enumerate(EXO_FEET) for point in (foot.heel, foot.toe)
+}
 
 
 class SwingGroundWrench:

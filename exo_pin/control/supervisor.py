@@ -301,8 +301,8 @@ class ContactSwitchSupervisor:
         if not all(name.endswith("_toe") for name in back.unloading):
             return False
         swinging = {c.foot for c in back.contacts} - {c.foot for c in self.current.contacts}
-        feet = {"left" if name.startswith("l_") else "right" for name in back.unloading}
-        if not feet <= swinging:
+        feet = {c.foot for c in back.contacts if c.frame in back.unloading}
+        if not feet or not feet <= swinging:
             return False
         wearer = self.wearer.foot_switches(t)
         return not any(wearer[_POINT_INDEX[name]] for name in back.unloading)
