@@ -88,6 +88,15 @@ def add_walk_arguments(parser: argparse.ArgumentParser) -> None:
     )
     cli_guard.number_option(
         parser,
+        "--interface-stiffness",
+        cli_guard.positive_float,
+        None,
+        "N_PER_M",
+        "translational stiffness of the back's and cuffs' straps [N/m] (default 1e4, assumed; measured "
+        'human-exoskeleton interfaces are 2.1e3-4.5e3: docs/walk.md, "How stiff the straps must be")',
+    )
+    cli_guard.number_option(
+        parser,
         "--pendulum-height",
         cli_guard.nonnegative_float,
         None,
@@ -229,6 +238,7 @@ def walk_parameters(args: argparse.Namespace) -> WalkParameters:
         pendulum_height=args.pendulum_height,
         height_harmonics=args.height_harmonics,
         swing_ground=True if args.swing_ground else None,
+        **({} if args.interface_stiffness is None else {"translational_stiffness": args.interface_stiffness}),
     )
     cadence = args.cadence if args.walk_speed is None else params.pattern.cadence
     cli_guard.check_walk_options(args.steps, cadence, params.pattern, params.dt)

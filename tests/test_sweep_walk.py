@@ -46,6 +46,11 @@ BAD_SPECS = [
     (W + "[parameters]\nspeed_m_per_s = []\n", "parameters.speed_m_per_s", "empty list"),
     (W + "[parameters]\nspeed_m_per_s = 1.0\n", "parameters.speed_m_per_s", "non-empty list"),
     (W + "[parameters]\nspeed_m_per_s = [0.0]\n", "parameters.speed_m_per_s", "a positive number"),
+    (
+        W + "[parameters]\ninterface_stiffness_N_per_m = [0.0]\n",
+        "parameters.interface_stiffness_N_per_m",
+        "a positive number",
+    ),
     (W + "[parameters]\nmu = [true]\n", "parameters.mu", "a finite number"),
     (W + "[parameters]\nsteps = [0]\n", "parameters.steps", "an integer >= 1"),
     (W + "[parameters]\nsteps = [1.5]\n", "parameters.steps", "an integer >= 1"),
@@ -131,6 +136,8 @@ def test_every_walk_key_reaches_the_walk(tmp_path):
         "payload_known": False,
         "wearer_mass_kg": 60.0,
         "mu": 0.5,
+        "interface_stiffness_N_per_m": 4500.0,
+        "interface_rotational_stiffness_Nm_per_rad": 300.0,
         "pendulum_height_m": 0.9,
         "height_harmonics": 3,
         "initiation_steps": 2,
@@ -154,6 +161,8 @@ def test_every_walk_key_reaches_the_walk(tmp_path):
         "FARC+C1",
     )
     assert (p.pattern.cadence, p.pattern.step_length) == (70.0, 0.4)
+    assert (p.translational_stiffness, p.rotational_stiffness) == (4500.0, 300.0)
+    assert p.interface.stiffness.tolist() == [4500.0, 4500.0, 300.0] * 3  # the plant's and controller's
     assert p.pendulum_height == p.pattern.pendulum_height == 0.9
     assert p.height_harmonics == p.pattern.height_harmonics == 3
     assert (p.pattern.initiation_steps, p.pattern.first_step_fraction, p.pattern.initiation_shift) == (
@@ -220,6 +229,8 @@ OTHER = {
     "payload_known": False,
     "wearer_mass_kg": 70.0,
     "mu": 0.6,
+    "interface_stiffness_N_per_m": 5000.0,
+    "interface_rotational_stiffness_Nm_per_rad": 400.0,
     "contact": "phase",
     "log_rate": 500.0,
 }
@@ -278,6 +289,21 @@ def test_the_example_spec_plans_the_issue_grid():
     fast = next(r for r in runs if r.params["speed_m_per_s"] == 1.0)
     assert (fast.walk.parameters.pattern.cadence, fast.walk.parameters.pattern.step_length) == (100.0, 0.6)
     assert len({r.run_id for r in runs}) == 6
+
+
+def test_the_interface_stiffness_spec_plans_the_measured_range_to_twice_the_default():
+    """sweeps/walk_interface_stiffness.toml: the default 4-step walk from the measured strap
+    range (2.1-4.5 N/mm) to 2e4 N/m, each value reaching the walk's interface."""
+    spec = S.load_sweep(ROOT / "sweeps" / "walk_interface_stiffness.toml")
+    runs = S.plan_runs(spec)
+    values = sorted(r.params["interface_stiffness_N_per_m"] for r in runs)
+    assert values[0] == 2100.0 and 4500.0 in values and 10000.0 in values and values[-1] == 20000.0
+    for r in runs:
+        p = r.walk.parameters
+        K = r.params["interface_stiffness_N_per_m"]
+        assert p.interface.stiffness.tolist() == [K, K, p.rotational_stiffness] * 3
+        assert (p.steps, p.wearer_mass, p.pattern.cadence, p.pattern.step_length) == (4, 75.0, 55.0, 0.35)
+    assert len({r.run_id for r in runs}) == len(runs)
 
 
 # ----------------------------------------------------------------------------- a real sweep

@@ -361,3 +361,21 @@ def test_cli_swing_ground_switches_it_on_and_refuses_the_phase_walk(capsys):
     code = cli.main(["walk", "--contact", "phase", "--swing-ground", "--no-progress"])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "swing_ground: needs contact='unilateral'" in err, err
+
+
+def test_cli_interface_stiffness_sets_the_straps_and_rejects_bad_values(capsys):
+    """``--interface-stiffness`` sets the back's and cuffs' translational stiffness (the
+    rotational one unchanged); left out it is the assumed 1e4 N/m; 0 or a word is a one-line
+    error (exit 2)."""
+    from exo_pin.cli import build_parser
+    from exo_pin.cli_walk import walk_parameters
+    from exo_pin.interface import DEFAULT_ROTATIONAL_STIFFNESS, DEFAULT_TRANSLATIONAL_STIFFNESS
+
+    p = walk_parameters(build_parser().parse_args(["walk", "--interface-stiffness", "4500"]))
+    assert p.interface.stiffness.tolist() == [4500.0, 4500.0, DEFAULT_ROTATIONAL_STIFFNESS] * 3
+    p = walk_parameters(build_parser().parse_args(["walk"]))
+    assert p.translational_stiffness == DEFAULT_TRANSLATIONAL_STIFFNESS == 1e4
+    for bad in ("0", "soft"):
+        code = cli.main(["walk", "--interface-stiffness", bad, "--no-progress"])
+        err = capsys.readouterr().err
+        assert code == 2 and err.count("\n") == 1 and "argument --interface-stiffness" in err, err

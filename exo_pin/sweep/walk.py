@@ -6,37 +6,40 @@ A walk sweep spec has ``task = "walk"`` instead of ``scenario = ...``; ``control
 ``[parameters]`` are as for a scenario sweep (:mod:`exo_pin.sweep`). The keys
 (:data:`WALK_KEYS`) follow ``exo-pin walk``'s options:
 
-=======================  ============================  =============================================
-key                      ``exo-pin walk``              value
-=======================  ============================  =============================================
-``steps``                ``--steps``                   integer >= 1 (default 6; grid only)
-``speed_m_per_s``        ``--walk-speed``              walking speed [m/s] > 0: cadence and step
-                                                       length by the walk ratio
-                                                       (:meth:`~exo_pin.human.WalkingPattern.at_speed`)
-``walk_ratio``           ``--walk-ratio``              with ``speed_m_per_s``: step length / cadence
-                                                       [m/(steps/min)] (default 0.006)
-``cadence``              ``--cadence``                 steps/min in (0, 240] (not with the speed)
-``step_length``          ``--step-length``             [m] > 0 (not with the speed)
-``payload_kg``           ``--payload``                 the pack [kg] in [0, 100]
-``payload_com_m``        (Python)                      its centre of mass, 3 numbers [m] (grid only)
-``payload_known``        ``--payload-unknown``         true / false (grid only)
-``wearer_mass_kg``       ``--wearer-mass``             [kg] >= 0
-``mu``                   ``--friction``                the ground's friction coefficient > 0
-``pendulum_height_m``    ``--pendulum-height``         the wearer's hip as an inverted pendulum [m]
-                                                       >= 0 (0: at the gait's pace)
-``height_harmonics``     ``--height-harmonics``        the wearer's hip height: the clinical profile's
-                                                       first K step harmonics, integer >= 0
-``initiation_steps``     ``--initiation-steps``        gait initiation: the first N steps shorter,
-                                                       integer >= 0 (default 0)
-``first_step_fraction``  ``--first-step-fraction``     the first step / the step length, in (0, 1]
-``initiation_shift_m``   ``--initiation-shift``        the hip ahead of its pace until the first toe
-                                                       off [m], in [0, step length]
-``contact``              ``--contact``                 ``"unilateral"`` or ``"phase"`` (grid only)
-``log_rate``             ``--log-rate``                [Hz], 10 kHz / a whole number, <= 1000 here
-``model.urdf``,          ``--urdf``                    a file (relative: to the current folder, else
-``model.hydraulics``                                   to the spec's); ``exo-pin sweep --urdf`` sets
-                                                       ``model.urdf``
-=======================  ============================  =============================================
+=============================================  ============================  =============================================
+key                                            ``exo-pin walk``              value
+=============================================  ============================  =============================================
+``steps``                                      ``--steps``                   integer >= 1 (default 6; grid only)
+``speed_m_per_s``                              ``--walk-speed``              walking speed [m/s] > 0: cadence and step
+                                                                             length by the walk ratio
+                                                                             (:meth:`~exo_pin.human.WalkingPattern.at_speed`)
+``walk_ratio``                                 ``--walk-ratio``              with ``speed_m_per_s``: step length / cadence
+                                                                             [m/(steps/min)] (default 0.006)
+``cadence``                                    ``--cadence``                 steps/min in (0, 240] (not with the speed)
+``step_length``                                ``--step-length``             [m] > 0 (not with the speed)
+``payload_kg``                                 ``--payload``                 the pack [kg] in [0, 100]
+``payload_com_m``                              (Python)                      its centre of mass, 3 numbers [m] (grid only)
+``payload_known``                              ``--payload-unknown``         true / false (grid only)
+``wearer_mass_kg``                             ``--wearer-mass``             [kg] >= 0
+``mu``                                         ``--friction``                the ground's friction coefficient > 0
+``interface_stiffness_N_per_m``                ``--interface-stiffness``     the back's and cuffs' translational interface
+                                                                             stiffness [N/m] > 0 (default 1e4)
+``interface_rotational_stiffness_Nm_per_rad``  (Python)                      the rotational one [N m/rad] > 0 (default 500)
+``pendulum_height_m``                          ``--pendulum-height``         the wearer's hip as an inverted pendulum [m]
+                                                                             >= 0 (0: at the gait's pace)
+``height_harmonics``                           ``--height-harmonics``        the wearer's hip height: the clinical profile's
+                                                                             first K step harmonics, integer >= 0
+``initiation_steps``                           ``--initiation-steps``        gait initiation: the first N steps shorter,
+                                                                             integer >= 0 (default 0)
+``first_step_fraction``                        ``--first-step-fraction``     the first step / the step length, in (0, 1]
+``initiation_shift_m``                         ``--initiation-shift``        the hip ahead of its pace until the first toe
+                                                                             off [m], in [0, step length]
+``contact``                                    ``--contact``                 ``"unilateral"`` or ``"phase"`` (grid only)
+``log_rate``                                   ``--log-rate``                [Hz], 10 kHz / a whole number, <= 1000 here
+``model.urdf``,                                ``--urdf``                    a file (relative: to the current folder, else
+``model.hydraulics``                                                         to the spec's); ``exo-pin sweep --urdf`` sets
+                                                                             ``model.urdf``
+=============================================  ============================  =============================================
 
 A key left out takes :class:`~exo_pin.walk.WalkParameters`' default (the wearer's mass, the
 pack: 0). A run's id (:func:`walk_run_id`) hashes every field of its resolved
@@ -90,6 +93,8 @@ WALK_KEYS: dict[str, str] = {
     "payload_known": "bool",
     "wearer_mass_kg": "number",
     "mu": "number",
+    "interface_stiffness_N_per_m": "number",
+    "interface_rotational_stiffness_Nm_per_rad": "number",
     "pendulum_height_m": "number",
     "height_harmonics": "int",
     "initiation_steps": "int",
@@ -241,6 +246,8 @@ _FIELD_KEYS = {
     "payload_com": "payload_com_m",
     "payload_known": "payload_known",
     "mu": "mu",
+    "translational_stiffness": "interface_stiffness_N_per_m",
+    "rotational_stiffness": "interface_rotational_stiffness_Nm_per_rad",
     "pendulum_height": "pendulum_height_m",
     "height_harmonics": "height_harmonics",
     "initiation_steps": "initiation_steps",

@@ -22,7 +22,13 @@ _LABELS = {
     "wearer_mass_kg": "wearer",
 }
 _UNITS = {"payload_kg": " kg", "wearer_mass_kg": " kg", "speed_m_per_s": " m/s", "mu": ""}
-_AXES = {"payload_kg": "pack [kg]", "wearer_mass_kg": "wearer's mass [kg]", "mu": "friction coefficient [-]"}
+_AXES = {
+    "payload_kg": "pack [kg]",
+    "wearer_mass_kg": "wearer's mass [kg]",
+    "mu": "friction coefficient [-]",
+    "interface_stiffness_N_per_m": "interface stiffness, translational [N/m]",
+    "interface_rotational_stiffness_Nm_per_rad": "interface stiffness, rotational [N m/rad]",
+}
 
 
 def _value(row: Mapping[str, str], column: str) -> float:
