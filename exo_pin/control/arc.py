@@ -171,6 +171,8 @@ class AdaptiveRobustLowLevel:
         if gains is None:
             gains = {"DSP": ARCGains.paper("DSP"), "default": ARCGains.paper("LSP")}
         self._gain_table = gains if isinstance(gains, Mapping) else {"default": gains}
+        #: whether any phase counts a swing foot's ground loads (else the tick skips the lookup)
+        self._swing_ground = any(g.swing_ground_known for g in self._gain_table.values())
         self._signals: dict[str, np.ndarray] = {}
         self._allocator = None
         self._fallbacks: dict[str, int] = {}
@@ -261,7 +263,7 @@ class AdaptiveRobustLowLevel:
                 self._plate = PlateWrench(self.exo)
             W = self._plate(m.q, m.foot_loads, m.phase)
             m = m._replace(F_hm=np.asarray(m.F_hm, dtype=float) + W, foot_loads=None)
-        if m.ground_loads is not None and self.gains_for(m.phase).swing_ground_known:
+        if m.ground_loads is not None and self._swing_ground and self.gains_for(m.phase).swing_ground_known:
             # the soles' load cells: a swing foot that touches the ground is pushed by it
             if self._ground is None:
                 from ..contact.sensing import SwingGroundWrench

@@ -92,6 +92,13 @@ class WearerLoad:
         m = float(mass)
         if not (math.isfinite(m) and m >= 0.0):
             raise ParameterError(f"wearer mass: expected a number >= 0 [kg], got {mass!r}")
+        if (
+            isinstance(cop_shift, bool)
+            or not isinstance(cop_shift, int | float)
+            or not math.isfinite(cop_shift)
+        ):
+            raise ParameterError(f"cop_shift: expected a finite distance [m], got {cop_shift!r}")
+        shift = float(cop_shift)
         self.mass = m
         self.spacing = walk.spacing
         self._inv = 1.0 / walk.spacing
@@ -112,13 +119,6 @@ class WearerLoad:
         total = m * g * (1.0 + rate**2 * (e - 2.0 * c * D))
         offsets = _sole_offsets(exo)
         left_share, cop = pat.wearer_support(sigma_r, offsets)
-        if (
-            isinstance(cop_shift, bool)
-            or not isinstance(cop_shift, int | float)
-            or not math.isfinite(cop_shift)
-        ):
-            raise ParameterError(f"cop_shift: expected a finite distance [m], got {cop_shift!r}")
-        shift = float(cop_shift)
         if shift:
             for k, (x_h, x_t) in enumerate(offsets):
                 cop[:, k] = np.clip(cop[:, k] + shift, x_h, x_t)
@@ -160,8 +160,8 @@ def lean_cop_shift(exo, q: np.ndarray, wearer_mass: float) -> float:
     pelvis = exo.frame_id("pelvis")
     gap = 0.0
     for qk in qs:
-        com = pin.centerOfMass(model, data, qk)
-        pin.framesForwardKinematics(model, data, qk)
+        com = pin.centerOfMass(model, data, qk)  # also the joints' placements at qk
+        pin.updateFramePlacements(model, data)
         gap += data.oMf[pelvis].translation[0] - com[0]
     return float(pin.computeTotalMass(model) * gap / len(qs) / m_w)
 
