@@ -22,6 +22,7 @@ Modules, by concept:
 ``human``           the human's motion sampled on its time grid
 ``reduction``       a phase's reduced model
 ``allocation``      C2's torque allocation (Eq. 40)
+``polish``          the QP polish (ProxQP's active set solved exactly, deterministically)
 ``arc``             C2's per-sample arithmetic and its fused tick (Eqs. 39-45)
 ``intent``          FARC's update and its inverse kinematics (Eqs. 36-37)
 ``filters``         the differentiators' steps (FARC's state-variable filter, C1's difference)
@@ -225,6 +226,10 @@ KERNELS: tuple[KernelEntry, ...] = (
     *_tested_by(
         _BLOCKS + "test_qp_returns_the_ratio_solution_when_no_bound_is_active",
         {"allocation.qp_data": "exo_pin.control.allocation.QPAllocator"},
+    ),
+    *_tested_by(
+        "tests/test_qp_polish.py::test_the_kernel_matches_the_numpy_reference",
+        {"polish.polish_active_set": "exo_pin.control.qp_polish.polish_reference"},
     ),
     # C2 and FARC: the references are their backend="reference" paths
     *_tested_by(

@@ -60,6 +60,7 @@ from proxsuite import proxqp
 from .._kernels import allocation as _kernels
 from ..exceptions import AllocationError, ParameterError, ShapeError, SingularConstraintError
 from ..hydraulics import HydraulicParameters
+from .qp_polish import polish
 
 __all__ = [
     "EVEN_SPLIT_DISTANCE",
@@ -451,7 +452,7 @@ class QPAllocator:
             self._qps.pop(key, None)  # a fresh problem next time: no warm start from a failure
             self._ready.discard(key)
             raise self._failure(_STATUS.get(info.status, str(info.status)), int(info.iter), tau_d)
-        p = res.x
+        p = polish(res, H, g, A, b, C, l, u, self._box_lo, self._box_hi).x  # exact, deterministic
         active = np.abs(np.abs(p) - 1.0) <= _ACTIVE_TOLERANCE
         return Allocation(c + d * p, "solved", int(info.iter), active)
 

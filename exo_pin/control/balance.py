@@ -53,6 +53,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import ParameterError
+from .qp_polish import polish
 
 __all__ = ["BalanceReference", "BalancingForceReference"]
 
@@ -285,4 +286,4 @@ class BalancingForceReference:
         if qp.results.info.status != proxqp.PROXQP_SOLVED:
             self._qps.pop(key, None)
             return None
-        return float(qp.results.x[-1])
+        return float(polish(qp.results, H, g, A, b, C, lo, hi).x[-1])  # exact, deterministic

@@ -28,6 +28,7 @@ from .. import _validate, constrained
 from ..exceptions import AllocationError
 from ..hydraulics import HydraulicParameters, friction_torques
 from .allocation import QPAllocator, allocate_square, double_support_ratio_rows
+from .qp_polish import polish
 
 __all__ = ["ContactAllocation", "ContactAwareAllocator", "RelaxedAllocation"]
 
@@ -136,7 +137,7 @@ def _solve_on_the_box(
             upper=upper,
             status=str(qp.results.info.status),
         )
-    return c + d * np.asarray(qp.results.x)
+    return c + d * polish(qp.results, *problem, -box, box).x  # exact, deterministic
 
 
 class ContactAwareAllocator:
