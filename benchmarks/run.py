@@ -61,6 +61,46 @@ def bench_terms(exo: exo_pin.ExoModel, q: np.ndarray, v: np.ndarray, reps: dict)
     return {"terms": pair.fn, "pinocchio_calls_in_terms": pair.anchor, "pair": pair}
 
 
+def bench_qp_polish(reps: dict) -> dict:
+    """The QP polish (exo_pin.control.qp_polish) of the walk's first balancing QP, next to the
+    warm-started ProxQP update and solve it follows (the same problem, the same run)."""
+    from proxsuite import proxqp
+
+    from exo_pin.control.qp_polish import polish
+
+    A = np.array(
+        [
+            [1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0],
+            [0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0],
+            [0.0, -0.06, 0.0, 0.21, 0.0, 0.29, 0.0, 0.56, -1.2390845739774994],
+        ]
+    )
+    b = np.array([0.0, 1049.67, 252.19338515872576])
+    n, mu, margin, fmax = 4, 0.6, 80.0, 80.0
+    nz = 2 * n + 1
+    H = np.diag(2.0 * np.r_[np.full(nz - 1, 1e-6), 1.0])
+    g = np.zeros(nz)
+    C = np.zeros((3 * n + 1, nz))
+    lo, hi = np.full(3 * n + 1, -1e20), np.full(3 * n + 1, 1e20)
+    for i in range(n):
+        C[3 * i, 2 * i + 1], lo[3 * i] = 1.0, margin
+        C[3 * i + 1, 2 * i], C[3 * i + 1, 2 * i + 1], hi[3 * i + 1] = 1.0, -mu, 0.0
+        C[3 * i + 2, 2 * i], C[3 * i + 2, 2 * i + 1], hi[3 * i + 2] = -1.0, -mu, 0.0
+    C[-1, -1], lo[-1], hi[-1] = 1.0, -fmax, fmax
+    qp = proxqp.dense.QP(nz, 3, 3 * n + 1)
+    qp.settings.eps_abs, qp.settings.eps_rel, qp.settings.verbose = 1e-7, 0.0, False
+    qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+    qp.init(H, g, A, b, C, lo, hi)
+    qp.solve()
+
+    def solve():
+        qp.update(H, g, A, b, C, lo, hi)
+        qp.solve()
+
+    pair = time_pair_ratio(lambda: polish(qp.results, H, g, A, b, C, lo, hi), solve, **reps)
+    return {"polish": pair.fn, "proxqp_solve": pair.anchor, "pair": pair}
+
+
 def _pin_constraint_setup(exo, phase):
     models = []
     for c in phase.contacts:
@@ -515,6 +555,7 @@ def main(argv: list[str] | None = None) -> int:
 
     t = bench_terms(exo, q, v, reps)
     ph = bench_phases(exo, reps)
+    qpp = bench_qp_polish(reps)
     pl = bench_plant(exo, reps, slow_reps, mj)
     tk = bench_controller_ticks(**ticks)
     cl = bench_closed_loop(exo, **loop, mj=mj, motions=motions)
@@ -527,6 +568,8 @@ def main(argv: list[str] | None = None) -> int:
         ("ExoModel.terms()", t["terms"], t["pair"]),
         ("  anchor: its bare Pinocchio calls", t["pinocchio_calls_in_terms"], None),
     ]
+    rows.append(("QP polish (the walk's balancing QP)", qpp["polish"], qpp["pair"]))
+    rows.append(("  anchor: its warm-started ProxQP update + solve", qpp["proxqp_solve"], None))
     for name, pairs in ph["pairs"].items():
         rows.append((f"reduced_model {name}", ph["reduced_model"][name], pairs["reduced_model"]))
         rows.append((f"forward_dynamics {name}", ph["forward_dynamics"][name], pairs["forward_dynamics"]))
@@ -680,6 +723,7 @@ def main(argv: list[str] | None = None) -> int:
         # Ratios of interleaved pairs: the median over batch pairs (timing.PairTiming).
         "ratios": {
             "terms_vs_pinocchio_calls": t["pair"].ratio,
+            "qp_polish_vs_proxqp_solve": qpp["pair"].ratio,
             "reduced_model_vs_constraint_dynamics": {
                 n: ph["pairs"][n]["reduced_model"].ratio for n in phases
             },
@@ -701,6 +745,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "ratio_spread": {
             "terms_vs_pinocchio_calls": t["pair"].spread(),
+            "qp_polish_vs_proxqp_solve": qpp["pair"].spread(),
             **{
                 f"{k}_vs_constraint_dynamics_{n}": ph["pairs"][n][k].spread()
                 for n in phases

@@ -224,6 +224,7 @@ def test_run_quick_writes_every_figure(tmp_path):
     assert all(r["runs"] == 8 and _positive(r["runs_per_minute"]) for r in out["sweep_throughput"].values())
     assert out["cold_start"] is None, "--quick leaves the cold start out"
     assert "acceptance goal" in proc.stdout
+    assert _positive(out["ratios"]["qp_polish_vs_proxqp_solve"]), "the QP polish's ratio"
 
 
 # ----------------------------------------------------------------------------- reproduce_wall.py
