@@ -105,8 +105,8 @@ def polish(
         _f64(H), _f64(g), A, b, C, lower, upper, has_box, box_lower, box_upper, x_raw, _f64(results.z),
         ACTIVE_MULTIPLIER, FEASIBILITY, x,
     )  # fmt: skip
-    if status != 0:
-        return PolishedSolution(x_raw, False, int(active))
+    if status != 0:  # ProxQP's own answer, copied (its array is the solver's, reused next solve)
+        return PolishedSolution(x_raw.copy(), False, int(active))
     return PolishedSolution(x, True, int(active))
 
 
