@@ -59,11 +59,9 @@ def _enumerated_optimum(H, g, A, b, C, lo, hi):
     return best[1]
 
 
-@pytest.mark.parametrize("seed", range(12))
-def test_the_polish_is_the_exact_optimum_of_an_enumeration_of_active_sets(seed):
-    """Random strictly convex QPs (4 unknowns, 1 equality, 6 two-sided rows, about half of them
-    binding): ProxQP solved to 1e-6; the polish equals the enumerated optimum to 1e-12, where
-    ProxQP's own answer is 1e-8..1e-6 off."""
+def _random_qp(seed: int):
+    """A strictly convex QP with 4 unknowns, 1 equality row and 6 two-sided rows around a
+    feasible point (about half of the rows bind): (H, g, A, b, C, lower, upper)."""
     rng = np.random.default_rng(seed)
     n = 4
     M = rng.standard_normal((n, n))
@@ -71,10 +69,18 @@ def test_the_polish_is_the_exact_optimum_of_an_enumeration_of_active_sets(seed):
     g = 3.0 * rng.standard_normal(n)
     x0 = 0.5 * rng.standard_normal(n)  # a feasible point
     A = rng.standard_normal((1, n))
-    b = A @ x0
     C = rng.standard_normal((6, n))
     lo = C @ x0 - 0.3 * np.abs(rng.standard_normal(6))
     hi = C @ x0 + 0.3 * np.abs(rng.standard_normal(6))
+    return H, g, A, A @ x0, C, lo, hi
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_the_polish_is_the_exact_optimum_of_an_enumeration_of_active_sets(seed):
+    """Random strictly convex QPs (4 unknowns, 1 equality, 6 two-sided rows, about half of them
+    binding): ProxQP solved to 1e-6; the polish equals the enumerated optimum to 1e-12, where
+    ProxQP's own answer is 1e-8..1e-6 off."""
+    H, g, A, b, C, lo, hi = _random_qp(seed)
     res = _proxqp(H, g, A, b, C, lo, hi)
     out = polish(res, H, g, A, b, C, lo, hi)
     exact = _enumerated_optimum(H, g, A, b, C, lo, hi)
@@ -121,26 +127,73 @@ class _Results:
         self.x, self.z = np.asarray(x, dtype=float), np.asarray(z, dtype=float)
 
 
-def test_a_wrong_active_set_is_refused_and_the_solvers_answer_kept():
-    """A multiplier that says a row binds where the optimum is inside it: the polished point
-    would pull on that row, so the polish is refused and the solver's x returned unchanged."""
+def test_a_row_wrongly_marked_binding_is_freed():
+    """A multiplier that says a row binds where the optimum is inside it: the point held on it
+    would pull on the row, so the refinement frees it and lands on the true optimum."""
     H, g = 2.0 * np.eye(2), np.array([-1.0, 0.0])  # optimum (0.5, 0), inside x0 <= 1
     C, lo, hi = np.array([[1.0, 0.0]]), np.array([-1e20]), np.array([1.0])
-    fake = _Results([0.5, 0.0], [3.0])  # claims x0 <= 1 binds
-    out = polish(fake, H, g, None, None, C, lo, hi)
+    wrong = _Results([0.9, 0.0], [3.0])  # claims x0 <= 1 binds
+    out = polish(wrong, H, g, None, None, C, lo, hi)
+    ref = polish_reference(wrong, H, g, None, None, C, lo, hi)
     assert isinstance(out, PolishedSolution)
-    assert not out.polished and out.x.tolist() == [0.5, 0.0]
+    assert out.polished and out.active == 0 and out.x.tolist() == [0.5, 0.0], out
+    assert ref.polished and ref.x.tolist() == [0.5, 0.0], ref
 
 
-def test_an_infeasible_polished_point_is_refused():
-    """An active set that misses a row the optimum needs: the polished point violates it, so
-    it is refused."""
+def test_a_binding_row_the_solver_missed_is_held():
+    """An active set that misses a row the optimum needs: the point violates it, so the
+    refinement holds it at the bound it passes."""
     H, g = 2.0 * np.eye(2), np.array([-4.0, -4.0])  # unconstrained optimum (2, 2)
     C = np.array([[1.0, 0.0], [0.0, 1.0]])
     lo, hi = np.full(2, -1e20), np.ones(2)
-    fake = _Results([1.0, 1.0], [2.0, 0.0])  # only x0 <= 1 marked binding: polished x1 = 2 > 1
-    out = polish(fake, H, g, None, None, C, lo, hi)
-    assert not out.polished and out.x.tolist() == [1.0, 1.0]
+    missed = _Results([1.0, 1.1], [2.0, 0.0])  # only x0 <= 1 marked binding
+    out = polish(missed, H, g, None, None, C, lo, hi)
+    assert out.polished and out.active == 2 and out.x.tolist() == [1.0, 1.0], out
+
+
+def test_a_row_held_at_an_infinite_bound_is_dropped_and_the_optimum_found_from_no_rows():
+    """A multiplier that holds a row at a bound that is not there (-1e20: none): that start is
+    discarded and the refinement from no held rows finds the optimum."""
+    H, g = 2.0 * np.eye(2), np.array([-1.0, 0.0])
+    C, lo, hi = np.array([[1.0, 0.0]]), np.array([-1e20]), np.array([1.0])
+    odd = _Results([0.4, 0.0], [-3.0])  # "binds at its lower bound", which is -1e20
+    out = polish(odd, H, g, None, None, C, lo, hi)
+    assert out.polished and out.x.tolist() == [0.5, 0.0], out
+
+
+def test_a_singular_problem_is_refused_and_the_solvers_answer_kept():
+    """H singular with no row to fix the free direction: no KKT solve, so refused, and the
+    solver's x returned unchanged, as a copy."""
+    H, g = np.zeros((2, 2)), np.array([1.0, 0.0])
+    raw = _Results([0.3, -0.2], np.zeros(0))
+    out = polish(raw, H, g)
+    ref = polish_reference(raw, H, g)
+    assert not out.polished and out.x.tolist() == [0.3, -0.2] and out.x is not raw.x, out
+    assert not ref.polished and ref.x.tolist() == [0.3, -0.2], ref
+
+
+def test_the_polish_does_not_depend_on_the_solvers_last_digits():
+    """The random QPs of the enumeration test, ProxQP's x and multipliers perturbed by 1e-6
+    relative and by 1e-10 of the gradient scale absolute (far more than the last bits that
+    differ between processes; the absolute part marks some free rows as binding, which the
+    refinement frees): the polished x is the same, bit for bit."""
+    rng = np.random.default_rng(7)
+    for seed in range(12):
+        H, g, A, b, C, lo, hi = _random_qp(seed)
+        n = g.size
+        res = _proxqp(H, g, A, b, C, lo, hi)
+        base = polish(res, H, g, A, b, C, lo, hi)
+        z = np.asarray(res.z)
+        scale = max(1.0, float(np.abs(g).max()))
+        for _ in range(20):
+            noisy = _Results(
+                np.asarray(res.x) * (1.0 + 1e-6 * rng.standard_normal(n)),
+                z * (1.0 + 1e-6 * rng.standard_normal(z.size)) + 1e-10 * scale * rng.standard_normal(z.size),
+            )
+            out = polish(noisy, H, g, A, b, C, lo, hi)
+            assert out.polished and np.array_equal(out.x, base.x), (
+                f"seed {seed}: perturbed answer polished to {out.x}, unperturbed to {base.x}"
+            )
 
 
 #: The walk's first balancing QP (exo-pin walk --steps 1, t = 0): ProxQP's answer to it

@@ -9,23 +9,25 @@ with the AVX2 and the plain SSE2 build, warm-started or not), so the unilateral 
 reproducible bit for bit, and its bits grew in the closed loop (docs/walk.md,
 "Reproducibility").
 
-:func:`polish` takes ProxQP's answer as an active set only and solves the equality problem it
-defines exactly: with the inequality rows (and box bounds) whose multipliers say they bind,
-held at their bounds,
+:func:`polish` takes ProxQP's answer as a starting active set only: the inequality rows (and
+box bounds) whose multipliers say they bind are held at their bounds, and the equality problem
+they define is solved exactly,
 
     [H  E^T] [x     ]   [-g]
-    [E  0  ] [lambda] = [ e]          E: the equality rows and the binding rows, e their values,
+    [E  0  ] [lambda] = [ e]          E: the equality rows and the held rows, e their values,
 
 by Gaussian elimination with partial pivoting, in one compiled call
 (:mod:`exo_pin._kernels.polish`; :func:`polish_reference` is the same in numpy, with LAPACK's
-LU). Binding rows that depend on earlier ones (a friction cone's apex: three rows through one
-point in two unknowns) are left out, in order. The active set is a discrete function of
-ProxQP's answer, so two answers 1e-15 apart give the same set and the same polished x, bit for
-bit, and that x solves the QP to round-off instead of to the solver's tolerance. The polished
-point is kept only when it is feasible (every row within :data:`FEASIBILITY` of its bounds) and
-its binding rows' multipliers have the right sign (a constraint that pushes, not pulls);
-otherwise ProxQP's own x is returned (:attr:`PolishedSolution.polished` False). This is the polish of OSQP
-(Stellato et al. 2020, section 4.2) on a dense problem.
+LU). Held rows that depend on earlier ones (a friction cone's apex: three rows through one
+point in two unknowns) are left out, in order. The set is then refined, one row at a time: a
+held row that pulls (its multiplier of the wrong sign) is freed, a free row the point violates
+(by more than :data:`FEASIBILITY`) is held, until the point is feasible and every held row
+pushes: the exact optimum's active set, whatever ProxQP's last bits (and its iteration count)
+were. Two answers of ProxQP that differ slightly therefore give the same polished x, bit for
+bit, and that x solves the QP to round-off instead of to the solver's tolerance. If the
+refinement does not settle (2 (m + n) + 4 steps) or the system is singular, ProxQP's own x is
+returned (:attr:`PolishedSolution.polished` False). This is the polish of OSQP (Stellato et
+al. 2020, section 4.2) on a dense problem, with the active-set refinement added.
 
 Conventions (ProxQP's): ``min 1/2 x'Hx + g'x`` s.t. ``A x = b``, ``l <= C x <= u`` and, with a
 box, ``l_box <= x <= u_box``; the inequality multipliers ``z`` (ProxQP's ``results.z``: the
@@ -57,7 +59,7 @@ class PolishedSolution(NamedTuple):
     Attributes:
         x: the solution (n,): the polished one, or ProxQP's when the polish was refused.
         polished: whether ``x`` is the polished point.
-        active: the number of inequality rows and box bounds held at a bound.
+        active: the number of inequality rows and box bounds held at a bound (0 when refused).
     """
 
     x: np.ndarray
@@ -137,65 +139,85 @@ def polish_reference(
     box_lower: np.ndarray | None = None,
     box_upper: np.ndarray | None = None,
 ) -> PolishedSolution:
-    """The numpy reference of :func:`polish`: the same arguments and result, with LAPACK's LU
-    (``numpy.linalg.solve``) for the KKT system."""
+    """The numpy reference of :func:`polish`: the same arguments, steps and result, with LAPACK's
+    LU (``numpy.linalg.solve``) for the KKT system."""
     x_raw = np.asarray(results.x, dtype=float)
     n = x_raw.size
     z = np.asarray(results.z, dtype=float)
-    rows, values = [], []
-    if A is not None and np.size(A):
-        rows.append(np.asarray(A, dtype=float).reshape(-1, n))
-        values.append(np.asarray(b, dtype=float).reshape(-1))
-    p = sum(r.shape[0] for r in rows)
-    g = np.asarray(g, dtype=float)
+    H, g = np.asarray(H, dtype=float), np.asarray(g, dtype=float)
+    A, b = (
+        (np.zeros((0, n)), np.zeros(0))
+        if A is None or not np.size(A)
+        else (np.reshape(A, (-1, n)), np.ravel(b))
+    )
+    R, lo, up = [np.zeros((0, n))], [np.zeros(0)], [np.zeros(0)]
+    if C is not None and np.size(C):
+        R.append(np.reshape(C, (-1, n)))
+        lo.append(np.asarray(lower, dtype=float))
+        up.append(np.asarray(upper, dtype=float))
+    if box_lower is not None:
+        R.append(np.eye(n))
+        lo.append(np.asarray(box_lower, dtype=float))
+        up.append(np.asarray(box_upper, dtype=float))
+    R, lo, up = np.vstack(R), np.concatenate(lo), np.concatenate(up)
+    rows = R.shape[0]
     scale = max(1.0, float(np.abs(g).max(initial=0.0)), float(np.abs(H @ x_raw).max(initial=0.0)))
     threshold = ACTIVE_MULTIPLIER * scale
-    signs: list[float] = []
-    m = 0
-    if C is not None and np.size(C):
-        C = np.asarray(C, dtype=float).reshape(-1, n)
-        m = C.shape[0]
-    bounds = [] if not m else [(C[i], z[i], lower[i], upper[i]) for i in range(m)]
-    if box_lower is not None:
-        eye = np.eye(n)
-        bounds += [(eye[j], z[m + j], box_lower[j], box_upper[j]) for j in range(n)]
-    for row, zi, lo_i, up_i in bounds:  # rows and box bounds in order, each held at the bound it binds
-        if zi > threshold:
-            rows.append(row[None])
-            values.append(np.array([float(up_i)]))
-            signs.append(1.0)
-        elif zi < -threshold:
-            rows.append(row[None])
-            values.append(np.array([float(lo_i)]))
-            signs.append(-1.0)
-    active = len(signs)
-    E = np.vstack(rows) if rows else np.zeros((0, n))
-    e = np.concatenate(values) if values else np.zeros(0)
-    keep = _independent_rows(E)  # e.g. a friction cone's apex: three binding rows in two unknowns
-    if not keep.all():
-        E, e = E[keep], e[keep]
-        signs = [sign for sign, kept in zip(signs, keep[p:], strict=True) if kept]
-        p = int(keep[:p].sum())
-    k = E.shape[0]
-    if k > n or not np.isfinite(e).all() or (np.abs(e) >= 1e19).any():
-        return PolishedSolution(x_raw, False, active)
-    K = np.zeros((n + k, n + k))
-    K[:n, :n] = H
-    K[:n, n:] = E.T
-    K[n:, :n] = E
-    rhs = np.concatenate([-g, e])
-    try:
-        sol = np.linalg.solve(K, rhs)
-    except np.linalg.LinAlgError:  # dependent binding rows: keep ProxQP's answer
-        return PolishedSolution(x_raw, False, active)
-    x = sol[:n]
-    if not np.isfinite(sol).all():
-        return PolishedSolution(x_raw, False, active)
-    if active and (np.asarray(signs) * sol[n + p :] < 0.0).any():  # a binding row that pulls
-        return PolishedSolution(x_raw, False, active)
-    if not _feasible(x, A, b, C, lower, upper, box_lower, box_upper):
-        return PolishedSolution(x_raw, False, active)
-    return PolishedSolution(x, True, active)
+    start = np.where(z[:rows] > threshold, 1.0, np.where(z[:rows] < -threshold, -1.0, 0.0))
+    for state in (start, np.zeros(rows)):  # from ProxQP's active set, then (if that fails) from none
+        x = _refine(H, g, A, b, R, lo, up, state, scale)
+        if x is not None:
+            return PolishedSolution(x, True, int(np.count_nonzero(state)))
+    return PolishedSolution(x_raw.copy(), False, 0)
+
+
+def _refine(H, g, A, b, R, lo, up, state, scale) -> np.ndarray | None:
+    """The refinement of :func:`polish_reference` from the held rows ``state`` (updated in
+    place): the polished x, or None when it does not settle."""
+    n, rows = H.shape[0], R.shape[0]
+    refused = None
+    for _ in range(4 * rows + 8):
+        held = np.flatnonzero(state)
+        values = np.where(state[held] > 0.0, up[held], lo[held])
+        if not np.isfinite(values).all() or (np.abs(values) >= 1e19).any():
+            return refused
+        E = np.vstack([A, R[held]])
+        e = np.concatenate([b, values])
+        which = np.concatenate([np.full(A.shape[0], -1), held])
+        keep = _independent_rows(E)  # e.g. a friction cone's apex: three held rows in two unknowns
+        E, e, which = E[keep], e[keep], which[keep]
+        k = E.shape[0]
+        K = np.zeros((n + k, n + k))
+        K[:n, :n], K[:n, n:], K[n:, :n] = H, E.T, E
+        try:
+            sol = np.linalg.solve(K, np.concatenate([-g, e]))
+        except np.linalg.LinAlgError:
+            return refused
+        if not np.isfinite(sol).all():
+            return refused
+        x, lam = sol[:n], sol[n:]
+        pull = np.array([state[i] * lam[t] if i >= 0 else np.inf for t, i in enumerate(which)])
+        if pull.size and pull.min() < -1e-12 * scale:  # a held row that pulls: free the worst
+            state[which[int(np.argmin(pull))]] = 0.0
+            continue
+        tol = FEASIBILITY * max(1.0, float(np.abs(x).max(initial=0.0)))
+        Rx = R @ x
+        target = np.where(state > 0.0, up, lo)
+        off = np.flatnonzero((state != 0.0) & (np.abs(Rx - target) > tol * (1.0 + np.abs(target))))
+        if off.size:  # a held row left out as dependent misses its bound: free it
+            state[off[0]] = 0.0
+            continue
+        below = np.where(state == 0.0, (lo - Rx) - tol * (1.0 + np.abs(lo)), -np.inf)
+        above = np.where(state == 0.0, (Rx - up) - tol * (1.0 + np.abs(up)), -np.inf)
+        worst = np.maximum(below, above)
+        if rows and worst.max() > 0.0:  # a free row the point violates: hold the worst
+            i = int(np.argmax(worst))
+            state[i] = -1.0 if below[i] >= above[i] else 1.0
+            continue
+        if (np.abs(A @ x - b) > tol * (1.0 + np.abs(b))).any():
+            return refused
+        return x
+    return refused
 
 
 def _independent_rows(E: np.ndarray) -> np.ndarray:
@@ -216,24 +238,3 @@ def _independent_rows(E: np.ndarray) -> np.ndarray:
         else:
             basis.append(r / rest)
     return keep
-
-
-def _feasible(x, A, b, C, lower, upper, box_lower, box_upper) -> bool:
-    """Whether x meets every row within :data:`FEASIBILITY` of its scale."""
-    tol = FEASIBILITY * max(1.0, float(np.abs(x).max(initial=0.0)))
-    if A is not None and np.size(A):
-        A = np.asarray(A, dtype=float).reshape(-1, x.size)
-        if (np.abs(A @ x - np.asarray(b, dtype=float)) > tol * (1.0 + np.abs(b))).any():
-            return False
-    if C is not None and np.size(C):
-        Cx = np.asarray(C, dtype=float).reshape(-1, x.size) @ x
-        if (Cx < np.asarray(lower, dtype=float) - tol * (1.0 + np.abs(lower))).any():
-            return False
-        if (Cx > np.asarray(upper, dtype=float) + tol * (1.0 + np.abs(upper))).any():
-            return False
-    if box_lower is not None:
-        if (x < np.asarray(box_lower, dtype=float) - tol).any() or (
-            x > np.asarray(box_upper, dtype=float) + tol
-        ).any():
-            return False
-    return True
