@@ -25,8 +25,9 @@ held row that pulls (its multiplier of the wrong sign) is freed, a free row the 
 pushes: the exact optimum's active set, whatever ProxQP's last bits (and its iteration count)
 were. Two answers of ProxQP that differ slightly therefore give the same polished x, bit for
 bit, and that x solves the QP to round-off instead of to the solver's tolerance. If the
-refinement does not settle (2 (m + n) + 4 steps) or the system is singular, ProxQP's own x is
-returned (:attr:`PolishedSolution.polished` False). This is the polish of OSQP (Stellato et
+refinement does not settle (4 (m + n) + 8 steps) or the system is singular, it starts again
+from no held rows; if that fails too, ProxQP's own x is returned (a copy;
+:attr:`PolishedSolution.polished` False). This is the polish of OSQP (Stellato et
 al. 2020, section 4.2) on a dense problem, with the active-set refinement added.
 
 Conventions (ProxQP's): ``min 1/2 x'Hx + g'x`` s.t. ``A x = b``, ``l <= C x <= u`` and, with a
@@ -46,8 +47,7 @@ from .._kernels.polish import polish_active_set as _polish_kernel
 __all__ = ["PolishedSolution", "polish", "polish_reference"]
 
 #: A multiplier of magnitude above this (relative to the problem's gradient scale) marks its
-#: row as binding. The choice does not matter for determinism (any fixed threshold is a
-#: discrete decision), only for which degenerate rows are held.
+#: row as binding in the starting set; the refinement corrects a row marked wrongly.
 ACTIVE_MULTIPLIER = 1e-9
 #: The polished x must meet every row to within this (relative to the row's scale).
 FEASIBILITY = 1e-9
