@@ -92,24 +92,51 @@ def polish(
     Returns:
         :class:`PolishedSolution`.
     """
+    q = _problem_arrays(results, H, g, A, b, C, lower, upper, box_lower, box_upper)
+    x = np.empty(q.x_raw.size)
+    status, active = _polish_kernel(
+        q.H, q.g, q.A, q.b, q.C, q.lower, q.upper, q.has_box, q.box_lower, q.box_upper, q.x_raw, q.z,
+        ACTIVE_MULTIPLIER, FEASIBILITY, x,
+    )  # fmt: skip
+    if status != 0:  # ProxQP's own answer, copied (its array is the solver's, reused next solve)
+        return PolishedSolution(q.x_raw.copy(), False, int(active))
+    return PolishedSolution(x, True, int(active))
+
+
+class _Arrays(NamedTuple):
+    """A QP's data as contiguous float64 arrays, absent rows as (0, n) and (0,) arrays."""
+
+    x_raw: np.ndarray
+    z: np.ndarray
+    H: np.ndarray
+    g: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    C: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    has_box: bool
+    box_lower: np.ndarray
+    box_upper: np.ndarray
+
+
+def _problem_arrays(results, H, g, A, b, C, lower, upper, box_lower, box_upper) -> _Arrays:
+    """The arguments of :func:`polish` as :class:`_Arrays` (no copy of an array that already is one)."""
     x_raw = _f64(results.x)
     n = x_raw.size
     empty_rows, empty = _empty(n)
-    A, b = (empty_rows, empty) if A is None or not np.size(A) else (_f64(A).reshape(-1, n), _f64(b))
+    A, b = (
+        (empty_rows, empty) if A is None or not np.size(A) else (_f64(A).reshape(-1, n), _f64(b).reshape(-1))
+    )
     if C is None or not np.size(C):
         C, lower, upper = empty_rows, empty, empty
     else:
         C, lower, upper = _f64(C).reshape(-1, n), _f64(lower), _f64(upper)
     has_box = box_lower is not None
     box_lower, box_upper = (_f64(box_lower), _f64(box_upper)) if has_box else (empty, empty)
-    x = np.empty(n)
-    status, active = _polish_kernel(
-        _f64(H), _f64(g), A, b, C, lower, upper, has_box, box_lower, box_upper, x_raw, _f64(results.z),
-        ACTIVE_MULTIPLIER, FEASIBILITY, x,
-    )  # fmt: skip
-    if status != 0:  # ProxQP's own answer, copied (its array is the solver's, reused next solve)
-        return PolishedSolution(x_raw.copy(), False, int(active))
-    return PolishedSolution(x, True, int(active))
+    return _Arrays(
+        x_raw, _f64(results.z), _f64(H), _f64(g), A, b, C, lower, upper, has_box, box_lower, box_upper
+    )
 
 
 def _f64(a) -> np.ndarray:
@@ -127,39 +154,16 @@ def _empty(n: int) -> tuple[np.ndarray, np.ndarray]:
     return out
 
 
-def polish_reference(
-    results,
-    H: np.ndarray,
-    g: np.ndarray,
-    A: np.ndarray | None = None,
-    b: np.ndarray | None = None,
-    C: np.ndarray | None = None,
-    lower: np.ndarray | None = None,
-    upper: np.ndarray | None = None,
-    box_lower: np.ndarray | None = None,
-    box_upper: np.ndarray | None = None,
-) -> PolishedSolution:
-    """The numpy reference of :func:`polish`: the same arguments, steps and result, with LAPACK's
-    LU (``numpy.linalg.solve``) for the KKT system."""
-    x_raw = np.asarray(results.x, dtype=float)
-    n = x_raw.size
-    z = np.asarray(results.z, dtype=float)
-    H, g = np.asarray(H, dtype=float), np.asarray(g, dtype=float)
-    A, b = (
-        (np.zeros((0, n)), np.zeros(0))
-        if A is None or not np.size(A)
-        else (np.reshape(A, (-1, n)), np.ravel(b))
-    )
-    R, lo, up = [np.zeros((0, n))], [np.zeros(0)], [np.zeros(0)]
-    if C is not None and np.size(C):
-        R.append(np.reshape(C, (-1, n)))
-        lo.append(np.asarray(lower, dtype=float))
-        up.append(np.asarray(upper, dtype=float))
-    if box_lower is not None:
-        R.append(np.eye(n))
-        lo.append(np.asarray(box_lower, dtype=float))
-        up.append(np.asarray(box_upper, dtype=float))
-    R, lo, up = np.vstack(R), np.concatenate(lo), np.concatenate(up)
+def polish_reference(results, *problem: np.ndarray | None) -> PolishedSolution:
+    """The numpy reference of :func:`polish`: the same arguments (``problem``: H, g, A, b, C,
+    lower, upper, box_lower, box_upper), steps and result, with LAPACK's LU
+    (``numpy.linalg.solve``) for the KKT system."""
+    q = _problem_arrays(results, *problem, *(None,) * (9 - len(problem)))
+    n = q.x_raw.size
+    x_raw, z, H, g, A, b = q.x_raw, q.z, q.H, q.g, q.A, q.b
+    R = np.vstack([q.C, np.eye(n)]) if q.has_box else q.C
+    lo = np.concatenate([q.lower, q.box_lower])
+    up = np.concatenate([q.upper, q.box_upper])
     rows = R.shape[0]
     scale = max(1.0, float(np.abs(g).max(initial=0.0)), float(np.abs(H @ x_raw).max(initial=0.0)))
     threshold = ACTIVE_MULTIPLIER * scale
@@ -175,12 +179,11 @@ def _refine(H, g, A, b, R, lo, up, state, scale) -> np.ndarray | None:
     """The refinement of :func:`polish_reference` from the held rows ``state`` (updated in
     place): the polished x, or None when it does not settle."""
     n, rows = H.shape[0], R.shape[0]
-    refused = None
     for _ in range(4 * rows + 8):
         held = np.flatnonzero(state)
         values = np.where(state[held] > 0.0, up[held], lo[held])
         if not np.isfinite(values).all() or (np.abs(values) >= 1e19).any():
-            return refused
+            return None
         E = np.vstack([A, R[held]])
         e = np.concatenate([b, values])
         which = np.concatenate([np.full(A.shape[0], -1), held])
@@ -192,9 +195,9 @@ def _refine(H, g, A, b, R, lo, up, state, scale) -> np.ndarray | None:
         try:
             sol = np.linalg.solve(K, np.concatenate([-g, e]))
         except np.linalg.LinAlgError:
-            return refused
+            return None
         if not np.isfinite(sol).all():
-            return refused
+            return None
         x, lam = sol[:n], sol[n:]
         pull = np.array([state[i] * lam[t] if i >= 0 else np.inf for t, i in enumerate(which)])
         if pull.size and pull.min() < -1e-12 * scale:  # a held row that pulls: free the worst
@@ -215,9 +218,9 @@ def _refine(H, g, A, b, R, lo, up, state, scale) -> np.ndarray | None:
             state[i] = -1.0 if below[i] >= above[i] else 1.0
             continue
         if (np.abs(A @ x - b) > tol * (1.0 + np.abs(b))).any():
-            return refused
+            return None
         return x
-    return refused
+    return None
 
 
 def _independent_rows(E: np.ndarray) -> np.ndarray:
