@@ -9,7 +9,8 @@ Every option of ``exo-pin walk`` is taken as it is (``exo_pin.cli_walk``); the w
 on its numpy reference backend (the same arithmetic as the compiled one; the tests hold them to
 1e-9). Inside ``--window T0:T1`` [s] each control sample records:
 
-- the phase and its independent coordinates (indices into q, up to 6);
+- the phase, with the points it unloads in brackets (``DSP[l_heel]``, ``LTO[l_toe]``: the heel
+  off and the toe's unloading), and its independent coordinates (indices into q, up to 6);
 - Eq. 39's terms on them [N m]: ``inertia`` M q''_r, ``coriolis`` C q'_r, ``gravity`` G,
   ``friction`` B q'_r, ``interaction`` J_hm^T F_hm (with the wearer's plate loads, as C2 counts
   them), ``feedback`` K3 z3, and their sum ``tau_d`` (minus the adapted Delta3);
@@ -158,7 +159,7 @@ class Tracer:
         z3 = v_ind - v_r
         out = {
             "t": self._t,
-            "phase": c2.phase.name,
+            "phase": c2.phase.name + (f"[{','.join(c2.phase.unloading)}]" if c2.phase.unloading else ""),
             "independent": np.asarray(ind),
             "inertia": red.M @ a_r,  # Eq. 39, term by term
             "coriolis": red.C @ v_r,
@@ -238,7 +239,7 @@ def _print_switches(trace: dict, after: int, every: int) -> None:
                 if lab and np.isfinite(sl) and sl <= 1e-6 * max(1.0, abs(val) if np.isfinite(val) else 1.0)
             ]
             print(
-                f"{t[i]:.4f} {phase[i]:4s} q{ind} |tau_d| {np.linalg.norm(trace['tau_d'][i, :k]):6.1f} N m"
+                f"{t[i]:.4f} {phase[i]:11s} q{ind} |tau_d| {np.linalg.norm(trace['tau_d'][i, :k]):6.1f} N m"
                 f"  M a_r {np.round(trace['inertia'][i, :k], 1).tolist()}"
                 f"  tau_d - prev {np.round(trace['tau_d'][i, :k] - trace['tau_previous'][i, :k], 1).tolist()}"
                 f"  a_d {np.round(trace['a_desired'][i, :k], 2).tolist()}"
