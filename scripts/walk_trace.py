@@ -10,7 +10,9 @@ on its numpy reference backend (the same arithmetic as the compiled one; the tes
 1e-9). Inside ``--window T0:T1`` [s] each control sample records:
 
 - the phase, with the points it unloads in brackets (``DSP[l_heel]``, ``LTO[l_toe]``: the heel
-  off and the toe's unloading), and its independent coordinates (indices into q, up to 6);
+  off and the toe's unloading), and its independent coordinates (indices into q, up to 6; q is
+  root_x, root_y, root_rz, l_ankle, l_knee, l_hip, r_hip, r_knee, r_ankle: the chain from the
+  left foot, and the load forces P_Ld follow its six joints);
 - Eq. 39's terms on them [N m]: ``inertia`` M q''_r, ``coriolis`` C q'_r, ``gravity`` G,
   ``friction`` B q'_r, ``interaction`` J_hm^T F_hm (with the wearer's plate loads, as C2 counts
   them), ``feedback`` K3 z3, and their sum ``tau_d`` (minus the adapted Delta3);
@@ -43,6 +45,7 @@ from exo_pin.cli_walk import add_walk_arguments, walk_parameters
 from exo_pin.control import arc as _arc
 from exo_pin.control import contact_allocation as _ca
 from exo_pin.hydraulics import load_force, lumped_terms, reduced_friction_matrix
+from exo_pin.model import ExoModel
 
 TERMS = (
     "inertia",
@@ -223,14 +226,14 @@ class Tracer:
         return out
 
 
-def _print_switches(trace: dict, after: int, every: int) -> None:
+def _print_switches(trace: dict, after: int, every: int, names: list[str]) -> None:
     t, phase = trace["t"], trace["phase"]
     starts = [i for i in range(1, len(t)) if phase[i] != phase[i - 1]]
     for i0 in starts:
         print(f"--- {phase[i0 - 1]} -> {phase[i0]} at t = {t[i0]:.4f} s")
         for i in range(i0 - 1, min(i0 + after, len(t)), every):
             k = int((trace["independent"][i] >= 0).sum())
-            ind = trace["independent"][i, :k].tolist()
+            ind = " ".join(names[j] for j in trace["independent"][i, :k])
             bind = [
                 f"{lab} ({val:.0f} N)" if np.isfinite(val) else lab
                 for lab, sl, val in zip(
@@ -239,7 +242,7 @@ def _print_switches(trace: dict, after: int, every: int) -> None:
                 if lab and np.isfinite(sl) and sl <= 1e-6 * max(1.0, abs(val) if np.isfinite(val) else 1.0)
             ]
             print(
-                f"{t[i]:.4f} {phase[i]:11s} q{ind} |tau_d| {np.linalg.norm(trace['tau_d'][i, :k]):6.1f} N m"
+                f"{t[i]:.4f} {phase[i]:11s} ({ind}) |tau_d| {np.linalg.norm(trace['tau_d'][i, :k]):6.1f} N m"
                 f"  M a_r {np.round(trace['inertia'][i, :k], 1).tolist()}"
                 f"  tau_d - prev {np.round(trace['tau_d'][i, :k] - trace['tau_previous'][i, :k], 1).tolist()}"
                 f"  a_d {np.round(trace['a_desired'][i, :k], 2).tolist()}"
@@ -276,7 +279,8 @@ def main(argv=None) -> int:
         Path(args.trace).parent.mkdir(parents=True, exist_ok=True)
         np.savez(args.trace, **trace)
     print(f"walk: {'completed' if result.error is None else result.error}; {len(trace['t'])} samples traced")
-    _print_switches(trace, args.after, args.every)
+    model = ExoModel.from_urdf().model  # the coordinates' names, in q's order
+    _print_switches(trace, args.after, args.every, [model.names[j] for j in range(1, model.njoints)])
     return 0
 
 

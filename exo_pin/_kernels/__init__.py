@@ -251,6 +251,10 @@ KERNELS: tuple[KernelEntry, ...] = (
         },
     ),
     *_tested_by(
+        "tests/test_farc_invkine.py::test_a_cuff_target_beyond_the_legs_reach_stops_the_knee_at_straight",
+        {"intent.damped_step": "exo_pin.control.intent.ForceIntentInference"},
+    ),
+    *_tested_by(
         _FAST + "test_wearer_foot_loads_match_reference",
         {
             "plant.wearer_block": "exo_pin.human.wearer.plate_wrenches",

@@ -12,12 +12,24 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from . import planar as _kpl
 from .jit import kernel
 from .linalg import solve_in_place
 
 OK, SINGULAR, NOT_SQUARE = 0, 1, 2
+
+#: The largest Newton step of invkine [rad or m per iteration] taken as it is. A larger one (a
+#: target near or beyond the edge of the legs' reach: a straight knee) is replaced by the damped
+#: least-squares step with DAMPING^2 on the step's squared norm, and that by a step of at most
+#: this size. At 10 kHz no joint of the walk or the Sets moves by this much between samples; a
+#: phase switch's invkine jump can (up to 0.087 rad measured, at 1 m/s), and the damped steps
+#: then take it in more iterations of the same sample, to the same q to about 1e-6 relative.
+MAX_STEP = 0.05
+#: The damping of that step [m or rad]: directions of the Jacobian with a singular value below it
+#: move by at most (residual) / (2 DAMPING).
+DAMPING = 0.01
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -32,7 +44,9 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
     hm_ids (3,): their frames; cfr, crow (m,): each locked row's frame and spatial row (0, 1, 5);
     ctg (m, 2): its target: the coordinate for a translation row, (T00, T01) of the target
     rotation for the angle row (the residual is ``atan2`` of ``R R_T^T``, Pinocchio's log3 about z).
-    Stops when max |r| <= tol, or one step after max |r| <= 1e-4 (quadratic convergence).
+    Stops when max |r| <= tol, or one step after max |r| <= 1e-4 (quadratic convergence). A
+    Newton step larger than MAX_STEP in any coordinate (a near-singular Jacobian: a leg nearly
+    straight under a target beyond its reach) is replaced by :func:`damped_step`.
     Returns OK, SINGULAR or NOT_SQUARE.
     """
     nv = q.shape[0]
@@ -43,6 +57,8 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
     J = np.empty((nv, nv))
     r = np.empty(nv)
     dq = np.empty(nv)
+    J0 = np.empty((nv, nv))  # J and r as built: the Newton solve overwrites them
+    r0 = np.empty(nv)
     Jp = np.empty((3, nv))
     pose = np.empty(5)
     zero = np.zeros(nv)
@@ -93,13 +109,48 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
             return OK
         for i in range(nv):
             r[i] = -r[i]
+            r0[i] = r[i]
+            for j in range(nv):
+                J0[i, j] = J[i, j]
         if not solve_in_place(J, r, dq):
             return SINGULAR
+        largest = 0.0
+        for i in range(nv):
+            largest = max(largest, abs(dq[i]))
+        if largest > MAX_STEP:
+            damped_step(J0, r0, dq, J, r)
         for i in range(nv):
             q[i] += dq[i]
         if res <= 1e-4:
             return OK
     return OK
+
+
+@njit(cache=True, nogil=True, inline="always")
+def damped_step(J, r, dq, A, b) -> None:
+    """dq = (J^T J + DAMPING^2 I)^-1 J^T r (J (n, n), r (n,)), then scaled to at most MAX_STEP in
+    every coordinate; A (n, n) and b (n,) are work arrays. J^T J + DAMPING^2 I is positive
+    definite, so the solve cannot fail."""
+    n = J.shape[0]
+    for i in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += J[k, i] * r[k]
+        b[i] = acc
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += J[k, i] * J[k, j]
+            A[i, j] = acc
+        A[i, i] += DAMPING * DAMPING
+    solve_in_place(A, b, dq)
+    largest = 0.0
+    for i in range(n):
+        largest = max(largest, abs(dq[i]))
+    if largest > MAX_STEP:
+        scale = MAX_STEP / largest
+        for i in range(n):
+            dq[i] *= scale
 
 
 @kernel(refcounts=True)

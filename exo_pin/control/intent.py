@@ -22,7 +22,10 @@ Choices the paper leaves open (DESIGN.md section 7), made here:
 - x_msn = k_s z1 (smooth robust term, a linear gain on top of K1; default 0).
 - Only Delta1n adapts (the paper: "only Delta1n is selected to be adapted"); K_f is nominal.
 - invkine: one Newton step per sample (warm-started; more while the residual exceeds 1e-4,
-  after which one step leaves < 1e-8 by quadratic convergence) on
+  after which one step leaves < 1e-8 by quadratic convergence; a step beyond
+  :data:`exo_pin._kernels.intent.MAX_STEP` in any coordinate, which only a near-singular
+  Jacobian gives, is replaced by a damped least-squares step of at most that size, so a target
+  beyond a straight leg's reach does not send q_m through the singularity) on
   the square system [locked contact rows; controlled components] = [held poses; x_m] in all
   nine coordinates, so the dependent coordinates close at the same time — no closed form
   is needed, and the same code serves every phase.
@@ -392,6 +395,11 @@ class ForceIntentInference:
             _, _, dq, info = _dgesv(J, -r)  # LAPACK directly: numpy's solve costs ~5x more here
             if info != 0:
                 raise ClosureError(f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q)
+            if np.abs(dq).max() > _ki.MAX_STEP:  # near-singular (a straight leg): damped step
+                dq = np.linalg.solve(J.T @ J + _ki.DAMPING**2 * np.eye(J.shape[1]), J.T @ -r)
+                largest = np.abs(dq).max()
+                if largest > _ki.MAX_STEP:
+                    dq *= _ki.MAX_STEP / largest
             q = pin.integrate(model, q, dq)
             if res <= 1e-4:  # quadratic convergence: the step leaves ~res^2 (< 1e-8), no need to re-check
                 return q
