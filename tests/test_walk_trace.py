@@ -43,7 +43,7 @@ def test_the_trace_adds_up_to_c2s_own_virtual_torque(tmp_path, capsys):
     lower = np.char.find(tr["row_label"].astype(str), ">=") >= 0
     assert np.isfinite(tr["row_value"][lower]).all() and np.isnan(tr["row_value"][~lower]).all()
     printed = capsys.readouterr().out
-    assert "--- DSP -> LTO at t = 0.2" in printed and "binding:" in printed, printed[:2000]
+    assert "--- DSP[l_heel] -> LTO at t = 0.2" in printed and "binding:" in printed, printed[:2000]
 
 
 def test_a_bad_window_is_a_one_line_error(capsys):
