@@ -44,7 +44,7 @@ from exo_pin import constrained
 from exo_pin.cli_walk import add_walk_arguments, walk_parameters
 from exo_pin.control import arc as _arc
 from exo_pin.control import contact_allocation as _ca
-from exo_pin.hydraulics import load_force, lumped_terms, reduced_friction_matrix
+from exo_pin.hydraulics import lumped_terms, reduced_friction_matrix
 from exo_pin.model import ExoModel
 
 TERMS = (
@@ -116,12 +116,18 @@ class Tracer:
             return command(self, t, m, desired)
 
         def traced_reference(self, m, desired):
-            if tracer._inside():
-                tracer.samples.append(tracer._terms(self, m, desired))
+            if not tracer._inside():
+                return reference(self, m, desired)
+            # C2's state before the sample: its velocity estimate (the reduced model is taken
+            # at it), the previous load forces and the adapted Delta3
+            v_hat = self._v_hat.copy()
+            P_prev = None if self._P_Ld_last is None else self._P_Ld_last.copy()
+            delta3 = self.delta3.value.copy()
             u = reference(self, m, desired)
-            if tracer._inside():
-                tracer.samples[-1]["P_Ld"] = np.array(self._P_Ld_last, dtype=float)
-                tracer.samples[-1]["tau_d_norm"] = float(self._signals["tau_virtual_norm"])
+            sample = tracer._terms(self, m, desired, v_hat, P_prev, delta3)
+            sample["P_Ld"] = np.array(self._P_Ld_last, dtype=float)
+            sample["tau_d_norm"] = float(self._signals["tau_virtual_norm"])
+            tracer.samples.append(sample)
             return u
 
         def traced_rows(self, *args, **kwargs):
@@ -142,45 +148,32 @@ class Tracer:
         finally:
             low.__init__, low.command, low._command_reference, alloc.contact_rows, alloc.__call__ = saved
 
-    def _terms(self, c2, m, desired) -> dict:
-        """Eq. 39's terms at this sample, from C2's state before its update (as it computes them)."""
-        p, g, ind = c2.params, c2.g, c2.ind
+    def _terms(self, c2, m, desired, v_hat, P_prev, delta3) -> dict:
+        """Eq. 39's terms of the sample C2 just computed (``arc.virtual_torque_terms``, its own
+        arithmetic), from its state before the sample (v_hat, P_prev, delta3) and the velocity it
+        used: the measured one, or its observer's after this sample's update."""
+        p, ind = c2.params, c2.ind
         q = m.q
-        red = constrained.reduced_model_reference(c2.exo, c2.phase, q, c2._v_hat)
+        red = constrained.reduced_model_reference(c2.exo, c2.phase, q, v_hat)
         h = lumped_terms(p, q[3:], m.P1, m.P2, np.ones(6)).h
         friction = reduced_friction_matrix(p, h, red.S)
-        JF = red.J_hm.T @ m.F_hm
-        if m.v is None:  # the observer's velocity after this sample's update (Eqs. 41-42), as C2 uses it
-            drive = red.B @ (h * load_force(p, m.P1, m.P2)) + JF - red.C @ c2.w - red.G - friction @ c2.w
-            v_ind = c2.w + c2.dt * (np.linalg.solve(red.M, drive) + c2.L2 * (q[ind] - c2.y))
-        else:
-            v_ind = m.v[ind]
-        q_d, v_d, a_d = desired.q[ind], desired.v[ind], desired.a[ind]
-        z2 = q[ind] - q_d
-        v_r = v_d - g.K2 * z2
-        a_r = a_d - g.K2 * (v_ind - v_d)
-        z3 = v_ind - v_r
-        out = {
+        v_ind = c2.w.copy() if m.v is None else m.v[ind]
+        t = _arc.virtual_torque_terms(red, friction, red.J_hm.T @ m.F_hm, c2.g, q[ind], v_ind, desired, ind)
+        return {
             "t": self._t,
             "phase": c2.phase.name + (f"[{','.join(c2.phase.unloading)}]" if c2.phase.unloading else ""),
             "independent": np.asarray(ind),
-            "inertia": red.M @ a_r,  # Eq. 39, term by term
-            "coriolis": red.C @ v_r,
-            "gravity": np.array(red.G, dtype=float),
-            "friction": friction @ v_r,
-            "interaction": JF,
-            "feedback": g.K3 * z3,
-            "a_desired": np.array(a_d, dtype=float),
-            "tau_previous": (
-                red.B @ (h * c2._P_Ld_last) if c2._P_Ld_last is not None else np.full(len(ind), np.nan)
-            ),
-            "a_reference": a_r,
+            "inertia": t.inertia,
+            "coriolis": t.coriolis,
+            "gravity": np.array(t.gravity, dtype=float),
+            "friction": t.friction,
+            "interaction": t.interaction,
+            "feedback": t.feedback,
+            "tau_d": t.inertia + t.coriolis + t.gravity + t.friction - delta3 - t.interaction - t.feedback,
+            "a_desired": np.array(desired.a[ind], dtype=float),
+            "a_reference": t.a_reference,
+            "tau_previous": red.B @ (h * P_prev) if P_prev is not None else np.full(len(ind), np.nan),
         }
-        out["tau_d"] = (
-            out["inertia"] + out["coriolis"] + out["gravity"] + out["friction"]
-            - c2.delta3.value - out["interaction"] - out["feedback"]
-        )  # fmt: skip
-        return out
 
     @staticmethod
     def _rows(allocator, normal, P) -> dict:

@@ -50,6 +50,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -63,7 +64,7 @@ from .adaptation import ProjectedEstimate
 from .allocation import ContactAllocation
 from .controller import ControllerContext, DesiredMotion, Measurement
 
-__all__ = ["ARCGains", "AdaptiveRobustLowLevel"]
+__all__ = ["ARCGains", "AdaptiveRobustLowLevel", "VirtualTorqueTerms", "virtual_torque_terms"]
 
 
 #: C2's backends (``AdaptiveRobustLowLevel(backend=...)``).
@@ -401,12 +402,11 @@ class AdaptiveRobustLowLevel:
         v_ind = self.w if m.v is None else m.v[ind]
         self._v_hat = red.S @ v_ind
         # -- Eq. 39: virtual torque
-        q_d, v_d, a_d = desired.q[ind], desired.v[ind], desired.a[ind]
-        z2 = q[ind] - q_d
-        v_r = v_d - g.K2 * z2
-        a_r = a_d - g.K2 * (v_ind - v_d)
-        z3 = v_ind - v_r
-        tau_d = red.M @ a_r + red.C @ v_r + red.G + friction @ v_r - self.delta3.value - JF - g.K3 * z3
+        t = virtual_torque_terms(red, friction, JF, g, q[ind], v_ind, desired, ind)
+        z3 = t.z3
+        tau_d = (
+            t.inertia + t.coriolis + t.gravity + t.friction - self.delta3.value - t.interaction - t.feedback
+        )
         self.delta3.update(z3, dt)
         # -- Eq. 40: allocation
         P_Ld = self._allocator(
@@ -443,6 +443,40 @@ class AdaptiveRobustLowLevel:
                 "tau_virtual_norm": sig[21 + k],
             }
         return sig
+
+
+class VirtualTorqueTerms(NamedTuple):
+    """Eq. 39's terms on a phase's k independent coordinates (each (k,)):
+    ``tau_d = inertia + coriolis + gravity + friction - Delta3 - interaction - feedback``.
+
+    Attributes:
+        inertia: M q''_r [N m]. coriolis: C q'_r [N m]. gravity: G [N m]. friction: B q'_r, the
+            cylinders' viscous friction [N m]. interaction: J_hm^T F_hm [N m]. feedback: K3 z3 [N m].
+        a_reference: q''_r [rad/s^2]. v_reference: q'_r [rad/s]. z3: q'_ind - q'_r [rad/s].
+    """
+
+    inertia: np.ndarray
+    coriolis: np.ndarray
+    gravity: np.ndarray
+    friction: np.ndarray
+    interaction: np.ndarray
+    feedback: np.ndarray
+    a_reference: np.ndarray
+    v_reference: np.ndarray
+    z3: np.ndarray
+
+
+def virtual_torque_terms(red, friction, JF, g: ARCGains, q_ind, v_ind, desired: DesiredMotion, ind):
+    """:class:`VirtualTorqueTerms` of Eq. 39 for the reduced model ``red``, the reduced friction
+    matrix ``friction`` (k, k), ``JF`` = J_hm^T F_hm (k,), the gains, the independent
+    coordinates' position q_ind and (observed) velocity v_ind (k,), and the desired motion (its
+    rows ``ind``): C2's reference arithmetic (``scripts/walk_trace.py`` records it too)."""
+    q_d, v_d, a_d = desired.q[ind], desired.v[ind], desired.a[ind]
+    z2 = q_ind - q_d
+    v_r = v_d - g.K2 * z2
+    a_r = a_d - g.K2 * (v_ind - v_d)
+    z3 = v_ind - v_r
+    return VirtualTorqueTerms(red.M @ a_r, red.C @ v_r, red.G, friction @ v_r, JF, g.K3 * z3, a_r, v_r, z3)
 
 
 def _allocation_mode(phase: Phase, mode: str, contact: ContactAllocation | None) -> tuple[str, bool]:
