@@ -16,6 +16,15 @@ three rows of the dynamics with every normal force >= the margin and inside the 
 (the walk's margins by default; ``--margin 0``: only that the feet do not tip or slide). No
 controller, no lag, no bound on F_x: what any controller would have to ask of the strap to
 keep this motion on these feet. Prints its RMS and max over the walk and per phase.
+
+With ``--actuators`` it also sizes the cylinders and valves for that motion (docs/walk.md,
+"What the cylinders and valves would need"): the joint torques of the same solution (the
+floating base's rows hold by the reference's own ground forces,
+``BalancingForceReference.point_forces``; the six actuated rows give tau, checked against
+``crba`` and ``nonLinearEffects``), then per joint ``exo_pin.hydraulics.capacity.cylinder_need``:
+the piston force against the stall force, the valve opening that force needs at the piston's
+speed, and the chamber pressures of that flow. ``--hydraulics FILE`` sizes another set (a
+hydraulics.toml).
 """
 
 from __future__ import annotations
@@ -70,6 +79,14 @@ def main(argv=None) -> int:
         help="also print the need per sample from T0 to T1 [s], with the exoskeleton's centre of mass x",
     )
     ap.add_argument("--every", type=int, default=20, help="one sample in this many control periods")
+    ap.add_argument(
+        "--actuators",
+        action="store_true",
+        help="also the cylinder forces and valve openings this motion needs (module docstring)",
+    )
+    ap.add_argument(
+        "--hydraulics", default=None, help="with --actuators: a hydraulics.toml (default the packaged)"
+    )
     args = ap.parse_args(argv)
 
     init = {
@@ -106,6 +123,7 @@ def main(argv=None) -> int:
     ref.reset(model, p.dt)
     times = np.arange(1, int((human.t_end - 2 * p.dt) / p.dt), args.every) * p.dt
     need, names = np.empty(len(times)), []
+    sizing = _Sizing(model, args.hydraulics, len(times)) if args.actuators else None
     for k, t in enumerate(times):
         h0, hp, hm = human.at(t), human.at(t + p.dt), human.at(t - p.dt)
         q, v = np.array(h0.q), np.array(h0.v)
@@ -115,6 +133,8 @@ def main(argv=None) -> int:
         ref.update(q, np.zeros(9), phase, v, a, wrench)
         need[k] = ref.target
         names.append(phase.name)
+        if sizing is not None:
+            sizing.add(k, q, v, a, ref, wrench)
     if args.series is not None:
         import pinocchio as pin
 
@@ -148,7 +168,80 @@ def main(argv=None) -> int:
         print(
             f"  {name:>4s}: RMS {np.sqrt(np.mean(f**2)):6.1f} N, max {np.abs(f).max():6.1f} N ({sel.sum()} samples)"
         )
+    if sizing is not None:
+        sizing.report(times, labels)
     return 0
+
+
+_JOINTS = ("l_ankle", "l_knee", "l_hip", "r_hip", "r_knee", "r_ankle")
+
+
+def needed_torques(model, data, q, v, a, ref, wrench) -> tuple[np.ndarray, float]:
+    """(tau (6,) [N m], the floating base's residual [N]) of the motion (q, v, a) with the
+    balancing reference ``ref``'s last solution: its strap force on ``ref.settings.component``,
+    its ground forces at ``ref.point_frames``, and the plates' ``wrench`` (9,) or None."""
+    import pinocchio as pin
+
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    rhs = pin.rnea(model.model, data, q, v, a).copy()  # M a + C v + G
+    pin.computeJointJacobians(model.model, data, q)
+    pin.updateFramePlacements(model.model, data)
+    F = np.zeros(9) if wrench is None else np.array(wrench, dtype=float)
+    F[ref.settings.component] += ref.target  # the strap's need, unfiltered
+    hm = [model.frame_id(name) for name in ("back", "l_cuff", "r_cuff")]
+    J_hm = np.vstack([pin.getFrameJacobian(model.model, data, f, lwa)[[0, 1, 5], :] for f in hm])
+    rhs -= J_hm.T @ F
+    for fid, f in zip(ref.point_frames, ref.point_forces, strict=True):
+        rhs -= pin.getFrameJacobian(model.model, data, fid, lwa)[:2, :].T @ f
+    return rhs[3:].copy(), float(np.abs(rhs[:3]).max())  # B = [0; I]: the actuated rows
+
+
+class _Sizing:
+    """Per sample: the joint torques and what they need of the cylinders and valves."""
+
+    def __init__(self, model, hydraulics, n: int):
+        from exo_pin.hydraulics import HydraulicParameters
+
+        self.model, self.data = model, model.model.createData()
+        self.params = HydraulicParameters.from_toml(hydraulics)
+        self.tau, self.share, self.opening = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
+        self.force, self.pressure = np.empty((n, 6)), np.empty((n, 6))
+        self.within, self.cavitates = np.empty((n, 6), bool), np.empty((n, 6), bool)
+        self.base_residual = 0.0
+
+    def add(self, k, q, v, a, ref, wrench):
+        from exo_pin.hydraulics.capacity import cylinder_need
+
+        tau, residual = needed_torques(self.model, self.data, q, v, a, ref, wrench)
+        self.base_residual = max(self.base_residual, residual)
+        need = cylinder_need(self.params, q[3:], v[3:], tau)
+        self.tau[k], self.force[k], self.share[k] = tau, need.piston_force, need.stall_share
+        self.opening[k], self.within[k], self.cavitates[k] = need.valve_opening, need.within, need.cavitates
+        self.pressure[k] = np.fmax(need.cap_pressure, need.rod_pressure)
+
+    def report(self, times, labels):
+        from exo_pin.hydraulics.capacity import stall_forces
+
+        pr = self.params
+        push, pull = stall_forces(pr)
+        bore = 1e3 * np.sqrt(4.0 * pr.cap_area[0] / np.pi)
+        print(
+            f"cylinders (bore {bore:.0f} mm, P_s {pr.supply_pressure / 1e6:g} MPa, valve k_q "
+            f"{pr.flow_gain[0]:.3g} m^3/(s V sqrt(Pa))): the floating base's rows hold to "
+            f"{self.base_residual:.1e} N"
+        )
+        for j, name in enumerate(_JOINTS):
+            o = np.where(np.isfinite(self.opening[:, j]), self.opening[:, j], np.nan)
+            worst = int(np.nanargmax(o)) if np.isfinite(o).any() else 0
+            print(
+                f"  {name:>7s}: |tau| max {np.abs(self.tau[:, j]).max():6.1f} N m, piston force "
+                f"[{self.force[:, j].min():6.0f}, {self.force[:, j].max():6.0f}] N (stall -{pull[j]:.0f}, "
+                f"{push[j]:.0f}: max {100 * self.share[:, j].max():5.1f} %), valve opening max "
+                f"{100 * np.nanmax(o):5.1f} % at {times[worst]:.3f} s ({labels[worst]}), chamber max "
+                f"{np.nanmax(self.pressure[:, j]) / 1e6:5.2f} MPa; beyond the actuator in "
+                f"{100 * np.mean(~self.within[:, j]):.1f} % of the samples (cavitating in "
+                f"{100 * np.mean(self.cavitates[:, j]):.1f} %)"
+            )
 
 
 if __name__ == "__main__":

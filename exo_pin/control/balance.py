@@ -123,6 +123,9 @@ class BalancingForceReference:
     Attributes:
         value: the filtered reference F_ref [N, N m], shape (9,) (one non-zero component).
         target: the last QP solution (before the filter) [N].
+        point_forces: the ground forces of that solution at the phase's points, world (x, y)
+            [N], shape (n, 2) (the split the reference assumes; kept when a sample is infeasible).
+        point_frames: the frame ids of those n points.
         infeasible: samples where even the zero-margin QP was infeasible (reference kept).
         relaxed: samples solved at zero margin.
     """
@@ -131,6 +134,8 @@ class BalancingForceReference:
         self.settings = settings or BalanceReference()
         self.value = np.zeros(9)
         self.target = 0.0
+        self.point_forces = np.zeros((0, 2))
+        self.point_frames: list[int] = []
         self.infeasible = 0
         self.relaxed = 0
 
@@ -155,6 +160,8 @@ class BalancingForceReference:
         self.value = np.zeros(9)
         self._y = self._yd = 0.0
         self.target = 0.0
+        self.point_forces = np.zeros((0, 2))
+        self.point_frames = []
         self.infeasible = self.relaxed = 0
 
     def _phase_points(self, phase) -> tuple[list[int], np.ndarray]:
@@ -202,13 +209,16 @@ class BalancingForceReference:
         for i, fid in enumerate(points):
             A[:, 2 * i : 2 * i + 2] = pin.getFrameJacobian(model, data, fid, _LWA)[:2, :3].T
         A[:, -1] = Jh[s.component]
-        target = self._solve(A, b, n, margins)
-        if target is None and margins.any():
-            target = self._solve(A, b, n, 0.0 * margins)
-            self.relaxed += target is not None
-        if target is None:
+        x = self._solve(A, b, n, margins)
+        if x is None and margins.any():
+            x = self._solve(A, b, n, 0.0 * margins)
+            self.relaxed += x is not None
+        if x is None:
             self.infeasible += 1
             target = self.target
+        else:
+            target = float(x[-1])
+            self.point_forces, self.point_frames = x[:-1].reshape(n, 2), points
         self.target = target
         w, dt = s.bandwidth, self.dt  # critically damped: y'' = w^2 (u - y) - 2 w y'
         self._yd += dt * (w * w * (target - self._y) - 2.0 * w * self._yd)
@@ -249,8 +259,9 @@ class BalancingForceReference:
             if u >= 1.0:
                 del self._entry[r]
 
-    def _solve(self, A, b, n: int, margin: np.ndarray) -> float | None:
-        """The QP of the module docstring; f, or None when infeasible."""
+    def _solve(self, A, b, n: int, margin: np.ndarray) -> np.ndarray | None:
+        """The QP of the module docstring: its solution (the points' (f_x, f_y) pairs, then
+        f), or None when infeasible."""
         from proxsuite import proxqp
 
         s = self.settings
@@ -286,4 +297,4 @@ class BalancingForceReference:
         if qp.results.info.status != proxqp.PROXQP_SOLVED:
             self._qps.pop(key, None)
             return None
-        return float(polish(qp.results, H, g, A, b, C, lo, hi).x[-1])  # exact, deterministic
+        return polish(qp.results, H, g, A, b, C, lo, hi).x  # exact, deterministic
