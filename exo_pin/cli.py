@@ -474,6 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_walk_arguments(wlk)
     cli_guard.add_urdf_option(wlk)
+    cli_guard.add_hydraulics_option(wlk)
     _add_output_options(wlk, "out/walk")
 
     view = command(

@@ -33,6 +33,7 @@ from .exceptions import (
 
 __all__ = [
     "MAX_CADENCE",
+    "add_hydraulics_option",
     "add_sweep_limit_options",
     "add_urdf_option",
     "add_walk_load_options",
@@ -290,14 +291,33 @@ def with_urdf(scenario, args: argparse.Namespace):
     return scenario if urdf is None else scenario.with_model(urdf)
 
 
+def add_hydraulics_option(parser: argparse.ArgumentParser) -> None:
+    """``--hydraulics FILE``: the walk on other cylinders and valves (a hydraulics.toml)."""
+    parser.add_argument(
+        "--hydraulics",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the cylinders' and valves' values (default: the packaged models/hydraulics.toml; "
+        'models/hydraulics_sized.toml: the set sized for 1 m/s with a pack, docs/walk.md, "What the '
+        'cylinders and valves would need"); the plant and the controller both use it',
+    )
+
+
 def walk_models(args: argparse.Namespace):
-    """(exo, hydraulics) of ``exo-pin walk --urdf FILE``, or (None, None) for the packaged ones."""
+    """(exo, hydraulics) of ``exo-pin walk --urdf FILE --hydraulics FILE``, or (None, None) for
+    the packaged ones."""
     urdf = urdf_path(args)
-    if urdf is None:
+    hydraulics = getattr(args, "hydraulics", None)
+    if urdf is None and hydraulics is None:
         return None, None
+    if hydraulics is not None:
+        if not hydraulics.is_file():
+            raise FileMissingError("hydraulics file (--hydraulics)", hydraulics)
+        hydraulics = hydraulics.resolve()
     from .scenarios import ModelSpec
 
-    return ModelSpec(urdf).build()
+    return ModelSpec(urdf, hydraulics).build()
 
 
 def sweep_with_urdf(spec, args: argparse.Namespace):

@@ -125,6 +125,26 @@ def add_walk_arguments(parser: argparse.ArgumentParser) -> None:
     )
     cli_guard.number_option(
         parser,
+        "--plant-substeps",
+        cli_guard.positive_int,
+        None,
+        "N",
+        "the plant integrates N steps of 0.1/N ms per control sample (the controller still runs at 10 "
+        "kHz): only the integration step changes, how a result's noise floor is measured (default 1; "
+        'docs/walk.md, "The walk\'s noise floor")',
+    )
+    cli_guard.number_option(
+        parser,
+        "--double-support-margin",
+        cli_guard.nonnegative_float,
+        None,
+        "N",
+        "in double support each flat foot's heel and toe shares of the allocated load stay >= this [N] "
+        "(default: the balancing reference's margin, 80 N with a wearer; docs/walk.md, \"The load split "
+        'the reference assumes")',
+    )
+    cli_guard.number_option(
+        parser,
         "--initiation-steps",
         cli_guard.nonnegative_int,
         None,
@@ -247,6 +267,8 @@ def walk_parameters(args: argparse.Namespace) -> WalkParameters:
         pendulum_height=args.pendulum_height,
         height_harmonics=args.height_harmonics,
         toe_clearance=args.toe_clearance,
+        double_support_margin=args.double_support_margin,
+        **({} if args.plant_substeps is None else {"plant_substeps": args.plant_substeps}),
         swing_ground=True if args.swing_ground else None,
         **({} if args.interface_stiffness is None else {"translational_stiffness": args.interface_stiffness}),
     )

@@ -65,17 +65,18 @@ MAX_ROWS = 16
 def row_labels(allocator, count: int) -> list[str]:
     """Labels of ``ContactAwareAllocator.contact_rows``'s normal rows, in its order."""
     s, names = allocator.settings, allocator.exo.model.frames
+    margin = allocator._share_margin  # point_margin, or double_support_margin in double support
     labels = []
     for start, _ in allocator._flat:
         unload = allocator._unload_share.get(start)
-        if s.point_margin is None and unload is None:
+        if margin is None and unload is None:
             continue
         frame = names[allocator._sole_ids[start]].name
         for share in ("toe", "heel"):
             if share == unload:
                 labels.append(f"{frame} {share} share <= unloading ramp")
-            elif s.point_margin is not None:
-                labels.append(f"{frame} {share} share >= {s.point_margin:g}")
+            elif margin is not None:
+                labels.append(f"{frame} {share} share >= {margin:g}")
     for start, fid in allocator._rows:
         frame = names[fid].name
         if start in allocator._unload_point:

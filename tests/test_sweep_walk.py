@@ -141,6 +141,7 @@ def test_every_walk_key_reaches_the_walk(tmp_path):
         "pendulum_height_m": 0.9,
         "height_harmonics": 3,
         "toe_clearance_m": 0.002,
+        "plant_substeps": 2,
         "initiation_steps": 2,
         "first_step_fraction": 0.5,
         "initiation_shift_m": 0.1,
@@ -167,6 +168,7 @@ def test_every_walk_key_reaches_the_walk(tmp_path):
     assert p.pendulum_height == p.pattern.pendulum_height == 0.9
     assert p.height_harmonics == p.pattern.height_harmonics == 3
     assert p.toe_clearance == p.pattern.toe_clearance == 0.002
+    assert p.plant_substeps == 2
     assert (p.pattern.initiation_steps, p.pattern.first_step_fraction, p.pattern.initiation_shift) == (
         2,
         0.5,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -308,6 +309,7 @@ def test_cli_walk_writes_metrics_figure_and_page(tmp_path, capsys):
     ):
         assert key in m, key
     assert isinstance(m["steps_completed"], int) and len(m["force_rms"]["back"]) == 3
+    assert m["actuators"]["bore_m"] == [0.025] * 6 and m["actuators"]["supply_pressure_Pa"] == 7e6
     assert len(m["force_max"]["back"]) == 3 and isinstance(m["feasibility_violations"], int)
     assert (out / "walk.png").is_file() and (out / "log.npz").is_file()
     assert "steps 1/1" in captured.out and "feasibility violations (negative normal force) 0;" in captured.out
@@ -326,6 +328,15 @@ def test_cli_walk_writes_metrics_figure_and_page(tmp_path, capsys):
         (["walk", "--payload", "nan"], "argument --payload: expected kilograms in [0, 100], got 'nan'"),
         (["walk", "--payload", "1e4"], "argument --payload: expected kilograms in [0, 100], got '1e4'"),
         (["walk", "--payload", "inf"], "argument --payload: expected kilograms in [0, 100], got 'inf'"),
+        (
+            ["walk", "--plant-substeps", "0"],
+            "argument --plant-substeps: expected a whole number >= 1, got '0'",
+        ),
+        (
+            ["walk", "--double-support-margin", "-1"],
+            "argument --double-support-margin: expected a number >= 0, got '-1'",
+        ),
+        (["walk", "--hydraulics", "no_such_file.toml"], "hydraulics file (--hydraulics)"),
     ],
 )
 def test_cli_walk_bad_input_is_one_line_exit_2(argv, message, capsys):
@@ -333,6 +344,18 @@ def test_cli_walk_bad_input_is_one_line_exit_2(argv, message, capsys):
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and message in err and "Traceback" not in err, err
+
+
+@pytest.mark.slow
+def test_cli_walk_runs_on_another_hydraulics_file(tmp_path, capsys):
+    """--hydraulics FILE: the plant and the controller run on it, and metrics.json says which."""
+    out = tmp_path / "w"
+    sized = Path(__file__).resolve().parents[1] / "models" / "hydraulics_sized.toml"
+    code = cli.main(["walk", "--steps", "1", "--hydraulics", str(sized), "--out", str(out), "--no-progress"])
+    assert code == 0, capsys.readouterr().err
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["actuators"]["bore_m"] == [0.032] * 6 and m["steps_completed"] == 1, m["actuators"]
+    assert m["actuators"]["valve_flow_gain_m3_per_s_V_sqrtPa"] == [1.69e-8] * 6
 
 
 def test_walk_parameters_swing_ground_defaults_and_rejects():

@@ -45,6 +45,10 @@ class ContactAllocation:
         point_margin: with a value, a flat foot's heel and toe shares of its normal force
             (from its wrench, the heel and toe offsets along the sole) each stay >= this [N]:
             the centre of pressure inside the foot. None: no such rows.
+        double_support_margin: with a value, the heel and toe share rows of a phase with both
+            soles flat (double support) keep this margin [N] instead of ``point_margin`` (e.g.
+            the balancing reference's, so that the load split C2 allocates has the margins the
+            reference's feasibility assumes; docs/walk.md). None: ``point_margin``.
         relax: with True, a square phase (single support) is allocated by the relaxed QP with
             the rows, and an overactuated phase whose rows make the exact QP infeasible too
             (instead of dropping the rows). False: square phases are allocated as without
@@ -72,6 +76,7 @@ class ContactAllocation:
     normal_margin: float = 30.0
     mu: float | None = None
     point_margin: float | None = None
+    double_support_margin: float | None = None
     relax: bool = False
     relax_weight: float = 1e-6
     unload_samples: int = 300
@@ -84,6 +89,9 @@ class ContactAllocation:
         _validate.number_at_least(name + "normal_margin", self.normal_margin, unit="[N]")
         _validate.number_at_least(name + "mu", self.mu, strict=True, none_ok=True)
         _validate.number_at_least(name + "point_margin", self.point_margin, unit="[N]", none_ok=True)
+        _validate.number_at_least(
+            name + "double_support_margin", self.double_support_margin, unit="[N]", none_ok=True
+        )
         _validate.integer_at_least(name + "unload_samples", self.unload_samples, 1)
         _validate.integer_at_least(name + "smoothing_samples", self.smoothing_samples, 0)
         _validate.number_at_least(name + "unload_force", self.unload_force, unit="[N]")
@@ -174,6 +182,8 @@ class ContactAwareAllocator:
         self._contact_force_map = constrained.contact_force_map
         self.qp = QPAllocator(params, len(phase.independent))
         self.double_flat = {"l_sole", "r_sole"} <= {c.frame for c in phase.contacts}
+        dsm = settings.double_support_margin
+        self._share_margin = dsm if self.double_flat and dsm is not None else settings.point_margin
         self.fallbacks = 0
         self.relaxed = 0
         self.predicted_min_normal = math.inf
@@ -257,9 +267,10 @@ class ContactAwareAllocator:
         inf = math.inf
         normal, friction = [], []
         self._calls += 1
+        share = self._share_margin
         for start, (x_h, x_t) in self._flat:  # heel, toe shares of a flat foot's F_n (local frame)
             unload = self._unload_share.get(start)
-            if s.point_margin is None and unload is None:
+            if share is None and unload is None:
                 continue
             R = self.exo.data.oMf[self._sole_ids[start]].rotation
             cth, sth = float(R[0, 0]), float(R[1, 0])
@@ -270,8 +281,8 @@ class ContactAwareAllocator:
             for name, row, value0 in (("toe", toeG, toe0), ("heel", nG - toeG, n0 - toe0)):
                 if name == unload:
                     normal.append(self._unload_row(start, row, value0, P_prev))
-                elif s.point_margin is not None:
-                    normal.append((row, s.point_margin - value0, inf, s.point_margin))
+                elif share is not None:
+                    normal.append((row, share - value0, inf, share))
         for start, fid in self._rows:
             R = self.exo.data.oMf[fid].rotation
             cth, sth = float(R[0, 0]), float(R[1, 0])

@@ -31,6 +31,8 @@ key                                            ``exo-pin walk``              val
                                                                              first K step harmonics, integer >= 0
 ``toe_clearance_m``                            ``--toe-clearance``           the wearer's extra swing-foot height early in
                                                                              the swing [m] >= 0 (default 0.003)
+``plant_substeps``                             ``--plant-substeps``          plant steps per control sample, integer >= 1
+                                                                             (the noise floor; default 1)
 ``initiation_steps``                           ``--initiation-steps``        gait initiation: the first N steps shorter,
                                                                              integer >= 0 (default 0)
 ``first_step_fraction``                        ``--first-step-fraction``     the first step / the step length, in (0, 1]
@@ -99,6 +101,7 @@ WALK_KEYS: dict[str, str] = {
     "interface_rotational_stiffness_Nm_per_rad": "number",
     "pendulum_height_m": "number",
     "height_harmonics": "int",
+    "plant_substeps": "int",
     "toe_clearance_m": "number",
     "initiation_steps": "int",
     "first_step_fraction": "number",
@@ -254,6 +257,7 @@ _FIELD_KEYS = {
     "rotational_stiffness": "interface_rotational_stiffness_Nm_per_rad",
     "pendulum_height": "pendulum_height_m",
     "height_harmonics": "height_harmonics",
+    "plant_substeps": "plant_substeps",
     "toe_clearance": "toe_clearance_m",
     "initiation_steps": "initiation_steps",
     "first_step_fraction": "first_step_fraction",

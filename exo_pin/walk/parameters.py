@@ -60,6 +60,7 @@ def walk_gain_overrides(
     normal_force_margin: float | None = NORMAL_FORCE_MARGIN,
     *,
     point_margin: float | None = None,
+    double_support_margin: float | None = None,
     allocation_mu: float | None = None,
     relax: bool = False,
     human_feedforward: float = 0.0,
@@ -84,7 +85,8 @@ def walk_gain_overrides(
       support). Without it (``normal_force_margin=None``: the plain allocation, the ratio rule
       in DSP) the feet pull on the ground at heel off (down to -490 N). With the unilateral
       contact the walk also asks for ``point_margin`` (each flat foot's heel and toe shares:
-      the centre of pressure inside the foot), friction rows at ``allocation_mu`` and
+      the centre of pressure inside the foot; ``double_support_margin`` in double support),
+      friction rows at ``allocation_mu`` and
       ``relax`` (single support relaxed to keep them too;
       :class:`~exo_pin.control.contact_allocation.ContactAllocation`).
     - ``impact_observer=True``: at a heel strike or foot flat C2's velocity estimate goes
@@ -127,6 +129,7 @@ def walk_gain_overrides(
             normal_margin=normal_force_margin,
             mu=allocation_mu,
             point_margin=point_margin,
+            double_support_margin=double_support_margin,
             relax=relax,
             smoothing_samples=int(allocation_smoothing),
             unload_tangential=float(unload_tangential),
@@ -289,6 +292,10 @@ class WalkParameters:
         controller: a controller of :data:`exo_pin.control.presets.CONTROLLER_NAMES` with a
             FARC high level (the walk has no joint reference to track).
         dt: plant and controller step [s].
+        plant_substeps: the plant integrates this many steps of ``dt / n`` per control period
+            (the controller still samples every ``dt``): only the integration step changes, the
+            measure of a result's noise floor (docs/walk.md, "The walk's noise floor"); 1 (default):
+            one plant step per control period.
         switch_tolerance: height [m] at which a free heel or toe switch closes.
         mu: Coulomb friction coefficient [-]: the unilateral contact's, and the feasibility
             report's.
@@ -323,6 +330,12 @@ class WalkParameters:
             forces >= this [N] (:func:`walk_gain_overrides`); None: the plain allocation.
         human_feedforward, point_margin, allocation_mu, relax: the controller's settings of
             :func:`walk_gain_overrides`.
+        double_support_margin: in double support, each flat foot's heel and toe shares of the
+            allocated load stay >= this [N] instead of ``point_margin``. None: the balancing
+            reference's normal margin (80 N with a wearer), so that C2's load split has the
+            margins under which the reference found the stance feasible (measured: 0.3 m/s
+            with 20 kg completes 4 steps, at 5 N it stopped in the third; docs/walk.md, "The
+            load split the reference assumes"); ``point_margin`` without a reference.
         balance: FARC's balancing force reference
             (:class:`~exo_pin.control.balance.BalanceReference`; True: its defaults, with a
             wearer the normal margin :data:`WEARER_BALANCE_MARGIN`; False: none).
@@ -370,6 +383,7 @@ class WalkParameters:
     rotational_stiffness: float = 500.0
     controller: str = "FARC+C2"
     dt: float = 1e-4
+    plant_substeps: int = 1
     switch_tolerance: float = 1e-4
     mu: float = 0.8
     max_constraint_residual: float = 1e-6
@@ -384,6 +398,7 @@ class WalkParameters:
     dynamic_start: bool | None = None
     human_feedforward: float | None = None
     point_margin: float | None = None
+    double_support_margin: float | None = None
     allocation_mu: float | None = None
     relax: bool | None = None
     balance: BalanceReference | bool | None = None
@@ -464,6 +479,7 @@ class WalkParameters:
         if isinstance(h, bool) or not isinstance(h, int | float) or not (math.isfinite(h) and h >= 0.0):
             raise ParameterError(f"WalkParameters.pendulum_height: expected a height >= 0 [m], got {h!r}")
         object.__setattr__(self, "pattern", replace(self.pattern, pendulum_height=float(h)))
+        _validate.integer_at_least("WalkParameters.plant_substeps", self.plant_substeps, 1)
         k = _validate.integer_at_least("WalkParameters.height_harmonics", self.height_harmonics, 0)
         object.__setattr__(self, "height_harmonics", k)
         object.__setattr__(self, "pattern", replace(self.pattern, height_harmonics=k))
@@ -506,6 +522,12 @@ class WalkParameters:
             raise ParameterError(
                 f"WalkParameters.balance: expected a BalanceReference, True, False or None, got {self.balance!r}"
             )
+        if self.double_support_margin is None and self.point_margin is not None:
+            reference = self.balance.normal_margin if self.balance else self.point_margin
+            object.__setattr__(self, "double_support_margin", float(reference))
+        _validate.number_at_least(
+            "WalkParameters.double_support_margin", self.double_support_margin, unit="[N]", none_ok=True
+        )
         if not isinstance(self.pattern, WalkingPattern):
             raise ParameterError(f"WalkParameters.pattern: expected a WalkingPattern, got {self.pattern!r}")
         if self.blend_time is None:

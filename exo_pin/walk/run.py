@@ -117,6 +117,7 @@ def run_walk(
         gains=walk_gain_overrides(
             p.normal_force_margin,
             point_margin=p.point_margin,
+            double_support_margin=p.double_support_margin,
             allocation_mu=p.allocation_mu,
             relax=p.relax,
             human_feedforward=p.human_feedforward,
@@ -139,7 +140,8 @@ def run_walk(
     duration = math.floor(human.t_end / p.dt) * p.dt
     options = SimulationOptions(
         duration=duration,
-        dt=p.dt,
+        dt=p.dt / p.plant_substeps,
+        control_period=p.dt if p.plant_substeps > 1 else None,
         max_constraint_residual=p.max_constraint_residual,
         progress=progress,
         tell_initial_velocity=bool(p.dynamic_start),
@@ -172,6 +174,12 @@ def run_walk(
     transitions = tuple(supervisor.transitions)
     metrics = {**base, **walk_metrics(log, transitions, feas, human)}
     metrics["controller_drift"] = drift_metrics(log)
+    metrics["actuators"] = {  # the cylinders and valves the walk ran on (--hydraulics)
+        "bore_m": hydraulics.bore_diameter.tolist(),
+        "rod_m": hydraulics.rod_diameter.tolist(),
+        "supply_pressure_Pa": float(hydraulics.supply_pressure),
+        "valve_flow_gain_m3_per_s_V_sqrtPa": hydraulics.flow_gain.tolist(),
+    }
     metrics["wall_time_s"] = wall
     metrics["desired_jumps_rad"] = [[name, round(j, 9)] for name, j in controller.high.filter.jumps]
     metrics["contact_model"] = p.contact
