@@ -108,3 +108,39 @@ def test_the_plain_newton_step_is_kept_away_from_the_edge(exo, hyd, human, monke
 @pytest.mark.parametrize("value", [_ki.MAX_STEP, _ki.DAMPING])
 def test_the_guard_constants_are_small_positive_numbers(value):
     assert 0.0 < value < 0.1
+
+
+def test_a_knee_at_straight_takes_the_damped_step(exo, hyd, human, monkeypatch):
+    """With the swing knee at exactly 0 (a straight leg: the hip's and the knee's motion move the
+    cuff along the same line) the Newton system is singular to round-off (its smallest singular
+    value ~1e-17): invkine takes the damped step, q stays finite and moves by at most MAX_STEP
+    a step, and the compiled step equals the reference's to 1e-9. Where LAPACK reports the
+    system exactly singular (info != 0: a 4-step walk with 20 kg stopped so at 3.85 s on a
+    ClosureError) the reference takes the same damped step instead of raising (forced here by
+    a _dgesv that reports it; the kernel's branch calls the same damped_step)."""
+    import exo_pin.control.intent as intent
+
+    compiled = _farc_in_left_support(exo, hyd, human, "compiled")
+    reference = _farc_in_left_support(exo, hyd, human, "reference")
+    forced = _farc_in_left_support(exo, hyd, human, "reference")
+    for farc in (compiled, reference, forced):
+        farc.q_m = farc.q_m.copy()
+        farc.q_m[R_KNEE] = 0.0
+    rows = list(compiled.rows)
+    x_m = compiled.x_m[compiled.rows].copy()
+    x_m[rows.index(R_CUFF_X)] -= 0.002
+    q0 = compiled.q_m.copy()
+    q_c = _compiled_invkine(compiled, x_m)
+    q_r = reference._invkine(x_m)
+    assert np.isfinite(q_c).all() and np.abs(q_c - q0).max() <= 8 * _ki.MAX_STEP * (1 + 1e-12)
+    np.testing.assert_allclose(q_c, q_r, rtol=0, atol=1e-9)
+    real, calls = intent._dgesv, []
+
+    def singular_first(J, b):
+        out = real(J, b)
+        calls.append(out[3])
+        return (*out[:3], 2) if len(calls) == 1 else out  # LAPACK's "U(2,2) is exactly zero"
+
+    monkeypatch.setattr(intent, "_dgesv", singular_first)
+    np.testing.assert_allclose(forced._invkine(x_m), q_r, rtol=0, atol=1e-9)
+    assert len(calls) >= 2, calls

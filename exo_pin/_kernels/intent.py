@@ -46,8 +46,9 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
     rotation for the angle row (the residual is ``atan2`` of ``R R_T^T``, Pinocchio's log3 about z).
     Stops when max |r| <= tol, or one step after max |r| <= 1e-4 (quadratic convergence). A
     Newton step larger than MAX_STEP in any coordinate (a near-singular Jacobian: a leg nearly
-    straight under a target beyond its reach) is replaced by :func:`damped_step`.
-    Returns OK, SINGULAR or NOT_SQUARE.
+    straight under a target beyond its reach), or none at all (an exactly singular one: a knee
+    at straight), is replaced by :func:`damped_step`. Returns OK or NOT_SQUARE (SINGULAR is no
+    longer returned: kept for the callers' checks).
     """
     nv = q.shape[0]
     m = cfr.shape[0]
@@ -112,13 +113,14 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
             r0[i] = r[i]
             for j in range(nv):
                 J0[i, j] = J[i, j]
-        if not solve_in_place(J, r, dq):
-            return SINGULAR
-        largest = 0.0
-        for i in range(nv):
-            largest = max(largest, abs(dq[i]))
-        if largest > MAX_STEP:
+        if not solve_in_place(J, r, dq):  # exactly singular (a leg at straight): the damped step
             damped_step(J0, r0, dq, J, r)
+        else:
+            largest = 0.0
+            for i in range(nv):
+                largest = max(largest, abs(dq[i]))
+            if largest > MAX_STEP:
+                damped_step(J0, r0, dq, J, r)
         for i in range(nv):
             q[i] += dq[i]
         if res <= 1e-4:

@@ -393,9 +393,7 @@ class ForceIntentInference:
             if res <= tol:
                 return q
             _, _, dq, info = _dgesv(J, -r)  # LAPACK directly: numpy's solve costs ~5x more here
-            if info != 0:
-                raise ClosureError(f"FARC invkine: singular Jacobian at q={np.round(q, 6).tolist()}", q)
-            if np.abs(dq).max() > _ki.MAX_STEP:  # near-singular (a straight leg): damped step
+            if info != 0 or np.abs(dq).max() > _ki.MAX_STEP:  # (near-)singular, a straight leg: damped
                 dq = np.linalg.solve(J.T @ J + _ki.DAMPING**2 * np.eye(J.shape[1]), J.T @ -r)
                 largest = np.abs(dq).max()
                 if largest > _ki.MAX_STEP:
