@@ -113,14 +113,13 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
             r0[i] = r[i]
             for j in range(nv):
                 J0[i, j] = J[i, j]
-        if not solve_in_place(J, r, dq):  # exactly singular (a leg at straight): the damped step
-            damped_step(J0, r0, dq, J, r)
-        else:
-            largest = 0.0
+        solved = solve_in_place(J, r, dq)  # False: exactly singular (a leg at straight)
+        largest = 0.0
+        if solved:
             for i in range(nv):
                 largest = max(largest, abs(dq[i]))
-            if largest > MAX_STEP:
-                damped_step(J0, r0, dq, J, r)
+        if not solved or largest > MAX_STEP:  # one call site: damped_step is inlined once
+            damped_step(J0, r0, dq, J, r)
         for i in range(nv):
             q[i] += dq[i]
         if res <= 1e-4:
