@@ -47,8 +47,8 @@ def invkine(JT, JI, FT, FP, KS, q, x_m_c, rows, hm_ids, cfr, crow, ctg, max_iter
     Stops when max |r| <= tol, or one step after max |r| <= 1e-4 (quadratic convergence). A
     Newton step larger than MAX_STEP in any coordinate (a near-singular Jacobian: a leg nearly
     straight under a target beyond its reach), or none at all (an exactly singular one: a knee
-    at straight), is replaced by :func:`damped_step`. Returns OK or NOT_SQUARE (SINGULAR is no
-    longer returned: kept for the callers' checks).
+    at straight), is replaced by :func:`damped_step`. Returns OK or NOT_SQUARE (the callers treat
+    any other status as a failed invkine; SINGULAR stays a code of this module's status set).
     """
     nv = q.shape[0]
     m = cfr.shape[0]

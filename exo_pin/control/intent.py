@@ -24,8 +24,9 @@ Choices the paper leaves open (DESIGN.md section 7), made here:
 - invkine: one Newton step per sample (warm-started; more while the residual exceeds 1e-4,
   after which one step leaves < 1e-8 by quadratic convergence; a step beyond
   :data:`exo_pin._kernels.intent.MAX_STEP` in any coordinate, which only a near-singular
-  Jacobian gives, is replaced by a damped least-squares step of at most that size, so a target
-  beyond a straight leg's reach does not send q_m through the singularity) on
+  Jacobian gives, or a system LAPACK finds exactly singular (a knee at straight), is replaced by
+  a damped least-squares step of at most that size, so a target beyond a straight leg's reach
+  does not send q_m through the singularity) on
   the square system [locked contact rows; controlled components] = [held poses; x_m] in all
   nine coordinates, so the dependent coordinates close at the same time — no closed form
   is needed, and the same code serves every phase.
