@@ -237,9 +237,12 @@ def _run_locked(
         wall = time.perf_counter() - wall0
         return _summary(spec, runs, rows, ran, skipped, wall, backend, n_workers, state, scheduler)
 
-    def flush() -> None:
+    def write_rows() -> None:
         ordered = sorted(rows.values(), key=lambda row: order[row["run_id"]])
         write_results(results_path, columns, [*ordered, *foreign])
+
+    def flush() -> None:
+        write_rows()
         _write_json(json_path, spec, summary("running"))
 
     started = []  # the files are first written once the workers are there (a dead scheduler writes nothing)
@@ -290,8 +293,12 @@ def _run_locked(
         doc = summary(state)
         if started or state == "done":  # nothing is written when the workers never came
             try:
-                if not started:  # nothing to run: results.csv as it was (and its columns)
-                    flush()
+                # results.csv once more (nothing to run: as it was, with its columns): a run whose
+                # row came in as Ctrl-C or SIGTERM fell inside done()'s flush is then in both files
+                # (measured: sweep.json counted 3 ok runs, results.csv held 2). Not after a failed
+                # write: what is on disk stays, and done() took the row out of the count.
+                if state != "write_failed":
+                    write_rows()
                 _write_json(json_path, spec, doc)
             except OutputWriteError:
                 if stop_error is None and state == "done":
